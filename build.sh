@@ -1,0 +1,76 @@
+#!/usr/bin/env bash
+# ./build.sh        set everything up, build dist/Attitude.fmu, run the demo
+# ./build.sh test   set everything up, build the FMU, run the whole test suite
+# Extra arguments after `test` go to pytest (e.g. ./build.sh test -k hermite).
+set -euo pipefail
+cd "$(dirname "$0")"
+mode="${1:-all}"
+[ $# -gt 0 ] && shift
+
+PY="${PYTHON:-python3}"
+VENV=.venv
+
+say() { printf '\n== %s\n' "$*"; }
+
+system_packages() {
+    # ecospy's native library needs Debian's libtbb12.
+    local missing=()
+    for pkg in libtbb12; do
+        dpkg -s "$pkg" >/dev/null 2>&1 || missing+=("$pkg")
+    done
+    [ ${#missing[@]} -eq 0 ] && return 0
+    say "installing system packages: ${missing[*]}"
+    local sudo=""
+    [ "$(id -u)" -ne 0 ] && sudo="sudo"
+    $sudo apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq "${missing[@]}"
+}
+
+python_env() {
+    local extra="$1"
+    if [ ! -x "$VENV/bin/python" ]; then
+        say "creating $VENV"
+        "$PY" -m venv "$VENV"
+        "$VENV/bin/python" -m pip install -q --upgrade pip
+    fi
+    # Reinstall only when the dependency list changed.
+    local stamp="$VENV/.installed-$extra"
+    local want
+    want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
+    if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+        say "installing attitude-fmu[$extra] into $VENV"
+        "$VENV/bin/python" -m pip install -q -e ".[$extra]"
+        echo "$want" > "$stamp"
+    fi
+}
+
+build_fmu() {
+    if [ -f fmu/Attitude.py ]; then
+        say "building dist/Attitude.fmu"
+        "$VENV/bin/attitude-fmu" build
+    fi
+}
+
+case "$mode" in
+    all)
+        python_env fmu
+        build_fmu
+        if [ -f examples/demo.py ]; then
+            say "running the demo"
+            "$VENV/bin/python" examples/demo.py
+        fi
+        ;;
+    test)
+        system_packages
+        python_env test
+        build_fmu
+        say "checking the layering contract"
+        "$VENV/bin/lint-imports"
+        say "running the test suite"
+        "$VENV/bin/python" -m pytest "$@"
+        ;;
+    *)
+        echo "usage: ./build.sh [test [pytest args...]]" >&2
+        exit 2
+        ;;
+esac
