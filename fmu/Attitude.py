@@ -1,0 +1,471 @@
+"""Attitude.fmu: the pythonfmu co-simulation slave over :mod:`attitude_fmu.stream`.
+
+A thin adapter: it declares the FMI variables (structured names, units,
+descriptions), hands streamed samples and torque to a
+:class:`attitude_fmu.stream.SampleStream`, and copies its answer to the
+outputs. No algorithm lives here.
+
+Conventions (those of the library): quaternion ``[x, y, z, w]`` scalar last
+(``q[4]`` is the scalar), Hamilton product, reference-to-body attitude, body
+rates in body axes (rad/s), torque in body axes (N.m), inertia in body axes
+(kg.m2), times in s.
+
+Crash safety: pythonfmu turns an exception escaping ``do_step``, a getter or a
+setter into fmi2Fatal and a corrupted host heap, so every entry point here
+catches everything, logs a message naming the variable and the value, and
+refuses the step (``do_step`` returns False: fmi2Discard) or ignores the value.
+Bad parameters are reported at initialization; every later step is refused.
+"""
+
+import math
+import os
+import pickle
+import traceback
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import (Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability,
+                       Integer, Real, String)
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Status
+
+_IN = Fmi2Causality.input
+_OUT = Fmi2Causality.output
+_PAR = Fmi2Causality.parameter
+_CONT = Fmi2Variability.continuous
+_DISC = Fmi2Variability.discrete
+_FIXED = Fmi2Variability.fixed
+
+# name -> (kg, m, s, rad) exponents of the SI base units
+_UNITS = {"s": (0, 0, 1, 0), "rad/s": (0, 0, -1, 1), "N.m": (1, 2, -2, 0),
+          "kg.m2": (1, 2, 0, 0)}
+
+_METHODS = "linear, slerp, hermite, polynomial, squad, propagate"
+_TIMINGS = "linear, smoothstep, smootherstep, rates"
+
+# Input slots in self._u
+_SQ, _SW, _ST, _TQ = 0, 4, 7, 8
+_INPUT_NAMES = ([f"sample.q[{i}]" for i in range(1, 5)] + [f"sample.w[{i}]" for i in range(1, 4)]
+                + ["sample.t"] + [f"torque[{i}]" for i in range(1, 4)])
+
+
+class Attitude(Fmi2Slave):
+    """Continuous attitude and body rate from streamed samples, a table, or torque."""
+
+    author = "attitude-fmu"
+    description = ("Attitude quaternion interpolation of streamed or tabulated samples "
+                   "and rigid-body attitude propagation driven by torque (FMI 2.0 CS)")
+    version = "0.1.0"
+    license = "MIT"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0,
+                                                    step_size=0.001)
+        # inputs: sample.q[1..4], sample.w[1..3], sample.t, torque[1..3]
+        self._u = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        # parameters
+        self._p = {"method": "hermite", "timing": "linear", "degree": 3, "table": "",
+                   "delay": 0.0, "J": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                   "q0": [0.0, 0.0, 0.0, 1.0], "w0": [0.0, 0.0, 0.0]}
+        # outputs
+        self._q = (0.0, 0.0, 0.0, 1.0)
+        self._w = (0.0, 0.0, 0.0)
+        self._extrapolating = True
+        self._ambiguous = False
+        self._samples = 0
+        # hidden state
+        self._stream = None
+        self._failed = None          # message of a failed initialization
+        self._initialized = False
+        self._touched = False        # sample.t set by the master at least once
+        self._last_st = None         # last sample.t value seen (exact float)
+        self._start_time = 0.0
+        self._units = {}
+        self._reported = set()       # (variable, value) pairs already logged
+        self._declare()
+
+    # ------------------------------------------------------------ variables
+    def _var(self, var, unit=None):
+        self.register_variable(var, nested=False)
+        if unit is not None:
+            self._units[var.name] = unit
+
+    def _declare(self):
+        u = self._u
+        p = self._p
+        qdesc = ["x (vector part, 1st)", "y (vector part, 2nd)", "z (vector part, 3rd)",
+                 "scalar part"]
+        for i in range(4):
+            self._var(Real(f"sample.q[{i + 1}]", causality=_IN, variability=_CONT,
+                           start=u[_SQ + i],
+                           description=f"Sample attitude quaternion, {qdesc[i]}; reference to "
+                                       f"body, scalar last (normalized if not unit)",
+                           getter=lambda k=_SQ + i: u[k],
+                           setter=lambda v, k=_SQ + i: u.__setitem__(k, v)))
+        for i in range(3):
+            self._var(Real(f"sample.w[{i + 1}]", causality=_IN, variability=_CONT,
+                           start=0.0,
+                           description=f"Sample body rate, body axis {i + 1}",
+                           getter=lambda k=_SW + i: u[k],
+                           setter=lambda v, k=_SW + i: u.__setitem__(k, v)), "rad/s")
+        self._var(Real("sample.t", causality=_IN, variability=_CONT, start=0.0,
+                       description="Time tag of the sample; a new sample is taken whenever "
+                                   "it increases (by more than a relative 1e-12)",
+                       getter=lambda: u[_ST], setter=self._set_sample_t), "s")
+        for i in range(3):
+            self._var(Real(f"torque[{i + 1}]", causality=_IN, variability=_CONT, start=0.0,
+                           description=f"External torque on the body, body axis {i + 1}",
+                           getter=lambda k=_TQ + i: u[k],
+                           setter=lambda v, k=_TQ + i: u.__setitem__(k, v)), "N.m")
+
+        def par_setter(key, idx=None):
+            def setter(v):
+                if self._initialized:
+                    self._warn_once(f"{self._pname(key, idx)}", v,
+                                    f"parameter {self._pname(key, idx)} is fixed after "
+                                    f"initialization; the value {v!r} is ignored.")
+                    return
+                if idx is None:
+                    p[key] = v
+                else:
+                    p[key][idx] = v
+            return setter
+
+        self._var(String("method", causality=_PAR, variability=_FIXED, start=p["method"],
+                         description=f"Interpolation method, one of: {_METHODS}",
+                         getter=lambda: p["method"], setter=par_setter("method")))
+        self._var(String("timing", causality=_PAR, variability=_FIXED, start=p["timing"],
+                         description=f"Time function of slerp, one of: {_TIMINGS}",
+                         getter=lambda: p["timing"], setter=par_setter("timing")))
+        self._var(Integer("degree", causality=_PAR, variability=_FIXED, start=p["degree"],
+                          description="Polynomial degree (method polynomial)",
+                          getter=lambda: p["degree"], setter=par_setter("degree")))
+        for i in range(3):
+            for j in range(3):
+                k = 3 * i + j
+                self._var(Real(f"J[{i + 1},{j + 1}]", causality=_PAR, variability=_FIXED,
+                               start=p["J"][k],
+                               description=f"Inertia tensor in body axes, row {i + 1}, "
+                                           f"column {j + 1} (symmetric positive definite)",
+                               getter=lambda k=k: p["J"][k], setter=par_setter("J", k)),
+                          "kg.m2")
+        for i in range(4):
+            self._var(Real(f"q0[{i + 1}]", causality=_PAR, variability=_FIXED,
+                           start=p["q0"][i],
+                           description=f"Initial attitude before any sample, {qdesc[i]}",
+                           getter=lambda k=i: p["q0"][k], setter=par_setter("q0", i)))
+        for i in range(3):
+            self._var(Real(f"w0[{i + 1}]", causality=_PAR, variability=_FIXED, start=0.0,
+                           description=f"Initial body rate before any sample, body axis {i + 1}",
+                           getter=lambda k=i: p["w0"][k], setter=par_setter("w0", i)),
+                      "rad/s")
+        self._var(String("table", causality=_PAR, variability=_FIXED, start="",
+                         description="Path of a CSV or CCSDS AEM attitude table used before "
+                                     "the streamed samples (empty: none)",
+                         getter=lambda: p["table"], setter=par_setter("table")))
+        self._var(Real("delay", causality=_PAR, variability=_FIXED, start=0.0,
+                       description="Output delay: the output at t is the attitude at t - delay",
+                       getter=lambda: p["delay"], setter=par_setter("delay")), "s")
+
+        for i in range(4):
+            self._var(Real(f"q[{i + 1}]", causality=_OUT, variability=_CONT,
+                           description=f"Attitude quaternion, {qdesc[i]}; reference to body, "
+                                       f"scalar last, sign-continuous",
+                           getter=lambda k=i: self._q[k]))
+        for i in range(3):
+            self._var(Real(f"w[{i + 1}]", causality=_OUT, variability=_CONT,
+                           description=f"Body rate, body axis {i + 1} (exact derivative of q)",
+                           getter=lambda k=i: self._w[k]), "rad/s")
+        self._var(Boolean("ambiguous", causality=_OUT, variability=_DISC,
+                          description="The interval being interpolated may rotate faster "
+                                      "than pi per sample interval (positions alone "
+                                      "cannot tell)",
+                          getter=lambda: self._ambiguous))
+        self._var(Boolean("extrapolating", causality=_OUT, variability=_DISC,
+                          description="The output is propagated past the newest sample "
+                                      "(or no sample is held yet)",
+                          getter=lambda: self._extrapolating))
+        self._var(Integer("samples", causality=_OUT, variability=_DISC,
+                          description="Number of samples held in memory",
+                          getter=lambda: self._samples))
+        self._real_vars = {vr: v for vr, v in self.vars.items() if isinstance(v, Real)}
+
+    def _set_sample_t(self, v):
+        self._u[_ST] = v
+        self._touched = True
+
+    @staticmethod
+    def _pname(key, idx):
+        if idx is None:
+            return key
+        if key == "J":
+            return f"J[{idx // 3 + 1},{idx % 3 + 1}]"
+        return f"{key}[{idx + 1}]"
+
+    # ------------------------------------------------------------ XML
+    def to_xml(self, model_options=dict()):
+        """pythonfmu's XML plus UnitDefinitions, units, InitialUnknowns."""
+        root = super().to_xml(model_options)
+        children = list(root)
+        cs = root.find("CoSimulation")
+        units = Element("UnitDefinitions")
+        for name, (kg, m, s, rad) in _UNITS.items():
+            unit = SubElement(units, "Unit", {"name": name})
+            base = {k: str(v) for k, v in (("kg", kg), ("m", m), ("s", s), ("rad", rad)) if v}
+            SubElement(unit, "BaseUnit", base)
+        root.insert(children.index(cs) + 1, units)
+        for sv in root.find("ModelVariables"):
+            unit = self._units.get(sv.get("name"))
+            if unit is not None:
+                sv.find("Real").set("unit", unit)
+        structure = root.find("ModelStructure")
+        outputs = structure.find("Outputs")
+        if outputs is not None:
+            init = SubElement(structure, "InitialUnknowns")
+            for u in outputs:
+                SubElement(init, "Unknown", {"index": u.get("index")})
+        return root
+
+    # ------------------------------------------------------------ logging
+    def _warn_once(self, key, value, msg, status=Fmi2Status.warning):
+        k = (key, repr(value))
+        if k in self._reported:
+            return
+        if len(self._reported) > 1000:
+            self._reported.clear()
+        self._reported.add(k)
+        self.log(msg, status)
+
+    def _error(self, msg):
+        self.log(msg, Fmi2Status.error)
+
+    # ------------------------------------------------------------ life cycle
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        try:
+            self._start_time = float(start_time)
+        except Exception as exc:  # never let anything out
+            self._error(f"setup_experiment: start time {start_time!r}: {exc}")
+
+    def enter_initialization_mode(self):
+        pass
+
+    def exit_initialization_mode(self):
+        try:
+            self._stream = self._make_stream()
+        except Exception as exc:
+            self._failed = f"initialization failed: {exc}"
+            self._error(self._failed + " Every step will be refused.")
+            self._initialized = True
+            return
+        self._initialized = True
+        try:
+            if not self._take_inputs(self._start_time):
+                return
+            self._compute(self._start_time, (0.0, 0.0, 0.0))
+        except Exception as exc:
+            self._error(f"initial output: {type(exc).__name__}: {exc}")
+
+    def _make_stream(self):
+        from attitude_fmu.stream import SampleStream
+        p = self._p
+        table = None
+        if p["table"]:
+            table = self._read_table(p["table"])
+        J = p["J"]
+        for k, v in enumerate(J):
+            if not math.isfinite(v):
+                raise ValueError(f"parameter {self._pname('J', k)} = {v!r} is not finite.")
+        inertia = [J[0:3], J[3:6], J[6:9]]
+        try:
+            return SampleStream(p["method"], timing=p["timing"], degree=p["degree"],
+                                inertia=inertia, q0=p["q0"], w0=p["w0"], delay=p["delay"],
+                                table=table, start_time=self._start_time)
+        except ValueError as exc:
+            msg = str(exc)
+            if "inertia" in msg:
+                msg = f"parameters J[1,1]..J[3,3] = {inertia}: {msg}"
+            raise ValueError(msg) from None
+
+    def _read_table(self, path):
+        from attitude_fmu.tables import read_table
+        candidates = [path]
+        if not os.path.isabs(path) and self.resources:
+            candidates.append(os.path.join(self.resources, path))
+        for c in candidates:
+            if os.path.isfile(c):
+                try:
+                    return read_table(c)
+                except Exception as exc:
+                    raise ValueError(f"parameter table = {path!r}: cannot read it: {exc}") from None
+        raise ValueError(f"parameter table = {path!r}: no such file (looked in the working "
+                         f"directory {os.getcwd()!r} and the FMU resources).")
+
+    def terminate(self):
+        pass
+
+    def reset(self):
+        try:
+            self._stream = None
+            self._initialized = False
+            self._failed = None
+            self._touched = False
+            self._last_st = None
+        except Exception:
+            pass
+
+    # ------------------------------------------------------------ stepping
+    def _take_inputs(self, now):
+        """Check the inputs and offer a changed sample; False refuses the step."""
+        u = self._u
+        s = 0.0
+        for x in u:
+            s += x
+        if s - s != 0.0:  # some input is NaN or inf
+            for name, x in zip(_INPUT_NAMES, u):
+                if not math.isfinite(x):
+                    self._warn_once(name, x, f"input {name} = {x!r} is not finite; step "
+                                    f"refused.", Fmi2Status.error)
+                    return False
+        st = u[_ST]
+        if self._touched and st != self._last_st:
+            self._last_st = st
+            stream = self._stream
+            status, warning = stream.add(st, (u[0], u[1], u[2], u[3]), (u[4], u[5], u[6]),
+                                         now=now - stream.delay)
+            if warning is not None:
+                self._warn_once("sample", st, warning)
+        return True
+
+    def _compute(self, t, torque):
+        q, w, ex, amb = self._stream.output(t, torque)
+        self._q = q
+        self._w = w
+        self._extrapolating = ex
+        self._ambiguous = amb
+        self._samples = self._stream.samples
+
+    def do_step(self, current_time, step_size):
+        try:
+            if self._failed is not None:
+                self._warn_once("failed", None, self._failed + " Step refused.",
+                                Fmi2Status.error)
+                return False
+            if self._stream is None:
+                self._error("do_step called before initialization; step refused.")
+                return False
+            if not self._take_inputs(current_time):
+                return False
+            u = self._u
+            self._compute(current_time + step_size, (u[_TQ], u[_TQ + 1], u[_TQ + 2]))
+            return True
+        except ValueError as exc:
+            self._warn_once("refused", str(exc), f"{exc} (at t = {current_time!r}); step refused.",
+                            Fmi2Status.error)
+            self._last_st = None  # offer the sample again next step
+            return False
+        except Exception as exc:
+            self._error(f"do_step at t = {current_time!r}, h = {step_size!r}: "
+                        f"{type(exc).__name__}: {exc}; step refused.\n{traceback.format_exc()}")
+            return False
+
+    # ------------------------------------------------------------ getters/setters
+    def set_real(self, vrs, values):
+        for vr, v in zip(vrs, values):
+            try:
+                self._real_vars[vr].setter(v)
+            except Exception as exc:
+                self._bad_set(vr, v, exc)
+
+    def _bad_set(self, vr, v, exc):
+        try:
+            name = self.vars[vr].name
+        except Exception:
+            name = f"valueReference {vr}"
+        self._error(f"setting {name} = {v!r} failed ({type(exc).__name__}: {exc}); ignored.")
+
+    def _safe_set(self, base, vrs, values):
+        for vr, v in zip(vrs, values):
+            try:
+                base(self, [vr], [v])
+            except Exception as exc:
+                self._bad_set(vr, v, exc)
+
+    def set_integer(self, vrs, values):
+        self._safe_set(Fmi2Slave.set_integer, vrs, values)
+
+    def set_boolean(self, vrs, values):
+        self._safe_set(Fmi2Slave.set_boolean, vrs, values)
+
+    def set_string(self, vrs, values):
+        self._safe_set(Fmi2Slave.set_string, vrs, values)
+
+    def get_real(self, vrs):
+        try:
+            rv = self._real_vars
+            return [float(rv[vr].getter()) for vr in vrs]
+        except Exception as exc:
+            self._error(f"get_real({list(vrs)}): {type(exc).__name__}: {exc}")
+            return [math.nan] * len(vrs)
+
+    def _safe_get(self, base, vrs, fallback):
+        try:
+            return base(self, vrs)
+        except Exception as exc:
+            self._error(f"getting value references {list(vrs)}: {type(exc).__name__}: {exc}")
+            return [fallback] * len(vrs)
+
+    def get_integer(self, vrs):
+        return self._safe_get(Fmi2Slave.get_integer, vrs, 0)
+
+    def get_boolean(self, vrs):
+        return self._safe_get(Fmi2Slave.get_boolean, vrs, False)
+
+    def get_string(self, vrs):
+        return self._safe_get(Fmi2Slave.get_string, vrs, "")
+
+    # ------------------------------------------------------------ FMU state
+    def _get_fmu_state(self):
+        try:
+            return {"u": list(self._u), "p": {k: (list(v) if isinstance(v, list) else v)
+                                              for k, v in self._p.items()},
+                    "out": (self._q, self._w, self._extrapolating, self._ambiguous,
+                            self._samples),
+                    "stream": None if self._stream is None else self._stream.get_state(),
+                    "hidden": (self._failed, self._initialized, self._touched, self._last_st,
+                               self._start_time)}
+        except Exception as exc:
+            self._error(f"get FMU state: {type(exc).__name__}: {exc}")
+            return {}
+
+    def _set_fmu_state(self, state):
+        try:
+            if not state:
+                self._error("set FMU state: empty state ignored.")
+                return
+            same_params = state["p"] == self._p and self._stream is not None
+            self._u[:] = state["u"]
+            for k, v in state["p"].items():
+                self._p[k] = list(v) if isinstance(v, list) else v
+            (self._failed, self._initialized, self._touched, self._last_st,
+             self._start_time) = state["hidden"]
+            (self._q, self._w, self._extrapolating, self._ambiguous,
+             self._samples) = state["out"]
+            if state["stream"] is None:
+                self._stream = None
+            else:
+                if not same_params:
+                    self._stream = self._make_stream()
+                self._stream.set_state(state["stream"])
+        except Exception as exc:
+            self._error(f"set FMU state: {type(exc).__name__}: {exc}; state not restored.")
+
+    @staticmethod
+    def _fmu_state_to_bytes(state):
+        return pickle.dumps(state, protocol=4)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state):
+        try:
+            return pickle.loads(bytes(state))
+        except Exception:
+            return {}

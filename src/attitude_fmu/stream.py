@@ -1,0 +1,479 @@
+"""Incremental sample buffer and output-at-time logic behind the FMU's ``do_step``.
+
+A :class:`SampleStream` takes time-tagged attitude samples one at a time (as a
+co-simulation master streams them through ``sample.t``, ``sample.q``,
+``sample.w``), optionally preceded by a table, and answers "what is the
+attitude and body rate at communication time ``t``?" with the output of
+``t - delay``:
+
+- between two held samples: the chosen interpolation method (one
+  :class:`attitude_fmu.interpolation.Interpolator` built on the few samples
+  the method's window needs, once per arriving sample; its ``segment(i)``
+  evaluator is then called with plain floats every step);
+- past the newest sample: propagated from that sample with its rate (the exact
+  rate of the last segment's end when there is one), through the rigid-body
+  dynamics when the inertia is anisotropic or a torque is applied, in closed
+  form (constant-rate coast) otherwise; ``extrapolating`` is then true;
+- before any sample (or ``method="propagate"``, which never interpolates): a
+  rigid-body plant started from ``q0``, ``w0`` at the start time (or from the
+  newest sample, for ``propagate``), driven by the torque.
+
+Conventions: quaternions ``(x, y, z, w)`` scalar last, Hamilton product,
+reference-to-body attitude, body rates in body axes (rad/s), torque in body
+axes (N.m), inertia a symmetric 3x3 tensor in body axes (kg.m2), times in s.
+Outputs are sign-continuous in time (q and -q are the same attitude).
+
+A held sample whose time tag moves by less than ``time_tolerance`` (relative,
+at least an absolute floor of the same size at |t| < 1 s) is the same sample:
+masters that interpolate their inputs linearly (fmpy) jitter a held value by
+an ulp. A time tag that goes backwards is rejected. The buffer keeps only the
+samples the method's window needs around the interval being output, so memory
+stays flat over any run length.
+
+Everything per step works on Python floats (numpy costs ~100 us per call on
+4-element arrays); numpy runs once per arriving sample.
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_left
+
+from . import _scalar as S
+
+__all__ = ["SampleStream", "METHODS", "TIMINGS", "TIME_TOLERANCE", "window_size"]
+
+#: Method names the stream accepts (the FMU's ``method`` parameter).
+METHODS = ("linear", "slerp", "hermite", "polynomial", "squad", "propagate")
+#: Time-function names for slerp (the FMU's ``timing`` parameter).
+TIMINGS = ("linear", "smoothstep", "smootherstep", "rates")
+#: Relative tolerance (dimensionless) under which two time tags are the same sample.
+TIME_TOLERANCE = 1e-12
+#: Longest rigid-body integration substep (s) used past the newest sample.
+MAX_SUBSTEP = 1e-3
+#: Relative deviation of |q| from 1 accepted silently (dimensionless).
+UNIT_TOLERANCE = 1e-9
+#: Methods whose interpolation uses the sample rates.
+_RATE_METHODS = ("hermite", "polynomial", "propagate")
+
+
+def window_size(method: str, degree: int = 3) -> int:
+    """Number of consecutive samples the method needs for one interval.
+
+    Parameters
+    ----------
+    method : str
+        One of :data:`METHODS`.
+    degree : int
+        Polynomial degree (``method="polynomial"`` only).
+
+    Returns
+    -------
+    int
+        Samples kept around the interval being output (>= 1).
+    """
+    if method == "propagate":
+        return 1
+    if method == "squad":
+        return 4
+    if method == "polynomial":
+        return max(2, int(degree) + 1)
+    return 2
+
+
+def _finite(*values) -> bool:
+    for v in values:
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+class SampleStream:
+    """Streamed attitude samples to a continuous attitude and rate.
+
+    Parameters
+    ----------
+    method : str
+        One of :data:`METHODS`.
+    timing : str
+        Slerp time function, one of :data:`TIMINGS`.
+    degree : int
+        Polynomial degree for ``method="polynomial"``.
+    inertia : array_like, shape (3, 3) or (3,), optional
+        Body inertia tensor (kg.m2). ``None``: unit isotropic (past the newest
+        sample the attitude then coasts at constant rate unless torque is
+        applied). Required to be symmetric positive definite.
+    q0 : sequence of 4 floats
+        Attitude at ``start_time`` while no sample is held, scalar last
+        (normalized).
+    w0 : sequence of 3 floats
+        Body rate (rad/s) at ``start_time`` while no sample is held.
+    delay : float
+        Output delay (s, >= 0): the output at time ``t`` is the attitude at
+        ``t - delay``.
+    table : object with ``t`` (N,), ``q`` (N, 4) and ``w`` (N, 3) or None, optional
+        Samples known in advance (e.g. :func:`attitude_fmu.tables.read_table`);
+        streamed samples continue after its last time.
+    start_time : float
+        Time (s) at which ``q0``, ``w0`` hold.
+
+    Raises
+    ------
+    ValueError
+        Unknown ``method``/``timing``, bad ``degree``, ``delay``, ``inertia``,
+        ``q0``, ``w0`` or table, each message naming the argument.
+    """
+
+    def __init__(self, method="hermite", *, timing="linear", degree=3, inertia=None,
+                 q0=(0.0, 0.0, 0.0, 1.0), w0=(0.0, 0.0, 0.0), delay=0.0, table=None,
+                 start_time=0.0):
+        if method not in METHODS:
+            raise ValueError(f"Unknown `method` {method!r}; valid names: {', '.join(METHODS)}.")
+        if timing not in TIMINGS:
+            raise ValueError(f"Unknown `timing` {timing!r}; valid names: {', '.join(TIMINGS)}.")
+        if method == "polynomial" and (int(degree) != degree or degree < 1):
+            raise ValueError(f"`degree` must be a positive integer, got {degree!r}.")
+        if not (math.isfinite(delay) and delay >= 0.0):
+            raise ValueError(f"`delay` must be finite and >= 0 s, got {delay!r}.")
+        if not math.isfinite(start_time):
+            raise ValueError(f"`start_time` must be finite, got {start_time!r}.")
+        self.method = method
+        self.timing = timing
+        self.degree = int(degree)
+        self.delay = float(delay)
+        self.start_time = float(start_time)
+        self.window = window_size(method, degree)
+        self._set_inertia(inertia)
+        q0 = tuple(float(x) for x in q0)
+        w0 = tuple(float(x) for x in w0)
+        if len(q0) != 4 or not _finite(*q0) or math.sqrt(sum(x * x for x in q0)) == 0.0:
+            raise ValueError(f"`q0` must be 4 finite numbers, not all zero, got {list(q0)}.")
+        if len(w0) != 3 or not _finite(*w0):
+            raise ValueError(f"`w0` must be 3 finite numbers (rad/s), got {list(w0)}.")
+        self.q0 = S.qnormalize(q0)
+        self.w0 = w0
+        self._table = None
+        self._table_t = []
+        if table is not None:
+            self._load_table(table)
+        self.reset()
+
+    # ------------------------------------------------------------------ setup
+    def _set_inertia(self, inertia):
+        if inertia is None:
+            J = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+        else:
+            from ._checks import as_inertia
+            a = as_inertia(inertia, "inertia")
+            J = tuple(tuple(float(x) for x in row) for row in a)
+        d = J[0][0]
+        self._isotropic = all(J[i][j] == (d if i == j else 0.0) for i in range(3) for j in range(3))
+        self.inertia = J
+        self._J_rows = None  # built lazily by the dynamics module
+
+    def _dynamics(self):
+        if self._J_rows is None:
+            from .dynamics import scalar_inertia
+            self._J_rows, self._Jinv_rows = scalar_inertia(self.inertia)
+        return self._J_rows, self._Jinv_rows
+
+    def _load_table(self, table):
+        import numpy as np
+        t = np.asarray(table.t, dtype=float)
+        q = np.asarray(table.q, dtype=float)
+        w = None if getattr(table, "w", None) is None else np.asarray(table.w, dtype=float)
+        if t.ndim != 1 or t.size < 1 or q.shape != (t.size, 4):
+            raise ValueError(f"`table` must hold N times and (N, 4) quaternions, got "
+                             f"t {t.shape}, q {q.shape}.")
+        if w is not None and w.shape != (t.size, 3):
+            raise ValueError(f"`table` rates must have shape ({t.size}, 3), got {w.shape}.")
+        if self.method in ("hermite",) and w is None:
+            raise ValueError("`table` has no rates, and method 'hermite' needs them.")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))
+                and (w is None or np.all(np.isfinite(w)))):
+            raise ValueError("`table` holds NaN or inf values.")
+        if t.size > 1 and np.any(np.diff(t) <= 0.0):
+            i = int(np.flatnonzero(np.diff(t) <= 0.0)[0])
+            raise ValueError(f"`table` times must be strictly increasing; t[{i}] = {t[i]!r}, "
+                             f"t[{i + 1}] = {t[i + 1]!r}.")
+        n = np.linalg.norm(q, axis=1)
+        if np.any(n == 0.0):
+            raise ValueError(f"`table` row {int(np.flatnonzero(n == 0.0)[0])} has a zero quaternion.")
+        q = q / n[:, None]
+        if w is None:
+            w = np.zeros((t.size, 3))
+        self._table_rows = [(float(t[i]), tuple(map(float, q[i])), tuple(map(float, w[i])))
+                            for i in range(t.size)]
+        self._table_t = [r[0] for r in self._table_rows]
+        self._table_has_w = getattr(table, "w", None) is not None
+        if t.size >= 2 and self.method != "propagate":
+            self._table = self._make_interpolator(self._table_rows, self._table_has_w)
+        # make the rows sign-continuous the same way streamed samples are
+        rows = []
+        for r in self._table_rows:
+            if rows and sum(a * b for a, b in zip(rows[-1][1], r[1])) < 0.0:
+                r = (r[0], tuple(-x for x in r[1]), r[2])
+            rows.append(r)
+        self._table_rows = rows
+
+    def _make_interpolator(self, rows, has_w=True):
+        import numpy as np
+        from .interpolation import Interpolator
+        t = np.array([r[0] for r in rows])
+        q = np.array([r[1] for r in rows])
+        w = np.array([r[2] for r in rows]) if (has_w and self._uses_rates()) else None
+        opts = {}
+        if self.method == "slerp":
+            opts["timing"] = self.timing
+        if self.method == "polynomial":
+            opts["degree"] = min(self.degree, 2 * len(rows) - 1 if w is not None else len(rows) - 1)
+        return Interpolator(t, q, w, method=self.method, **opts)
+
+    def _uses_rates(self):
+        return self.method in _RATE_METHODS or (self.method == "slerp" and self.timing == "rates")
+
+    # ------------------------------------------------------------------ state
+    def reset(self):
+        """Forget every streamed sample and restart the plant at ``q0``, ``w0``."""
+        rows = self._table_rows[-self.window:] if self._table_t else []
+        self._buf = list(rows)
+        self._streamed = 0
+        self._newest_t = rows[-1][0] if rows else -math.inf
+        # plant: (time, q, w) integrated with the torque (used before any sample
+        # is at or before the output time, and past the newest sample)
+        self._plant = (self.start_time, self.q0, self.w0)
+        self._plant_anchor = None  # time tag of the sample the plant started from
+        self._coasted = self.start_time  # end of the closed-form coast from the plant state
+        self._last_q = None
+        self._rebuild()
+
+    def _rebuild(self):
+        """Numpy work for the current buffer: interpolator and segment caches."""
+        self._itp = None
+        self._buf_t = [r[0] for r in self._buf]
+        if len(self._buf) >= 2 and self.method != "propagate":
+            self._itp = self._make_interpolator(self._buf, True)
+        self._seg_key = None
+        self._seg = None
+        self._seg_amb = False
+        self._end_w = None
+
+    def get_state(self) -> dict:
+        """Everything that evolves while stepping, as plain Python values.
+
+        The result can be pickled; :meth:`set_state` on a stream built with
+        the same parameters restores a bit-identical continuation.
+        """
+        return {"buf": list(self._buf), "streamed": self._streamed, "newest_t": self._newest_t,
+                "plant": self._plant, "plant_anchor": self._plant_anchor,
+                "coasted": self._coasted, "last_q": self._last_q}
+
+    def set_state(self, state: dict) -> None:
+        """Restore what :meth:`get_state` returned (interpolators are rebuilt)."""
+        self._buf = [(float(t), tuple(q), tuple(w)) for t, q, w in state["buf"]]
+        self._streamed = int(state["streamed"])
+        self._newest_t = float(state["newest_t"])
+        p = state["plant"]
+        self._plant = (float(p[0]), tuple(p[1]), tuple(p[2]))
+        self._plant_anchor = state["plant_anchor"]
+        self._coasted = float(state["coasted"])
+        self._last_q = None if state["last_q"] is None else tuple(state["last_q"])
+        self._rebuild()
+
+    @property
+    def samples(self) -> int:
+        """Samples held in memory (table rows plus streamed samples in the buffer)."""
+        return len(self._table_t) + min(self._streamed, len(self._buf))
+
+    @property
+    def newest_time(self) -> float:
+        """Time tag (s) of the newest sample held, ``-inf`` if none."""
+        return self._newest_t
+
+    # ------------------------------------------------------------------ input
+    def is_new(self, t: float) -> bool:
+        """Whether time tag ``t`` (s) is beyond the newest held sample."""
+        return t - self._newest_t > TIME_TOLERANCE * max(1.0, abs(t))
+
+    def add(self, t, q, w=(0.0, 0.0, 0.0), *, now=None):
+        """Offer a sample; returns ``"new"``, ``"same"`` or ``"old"`` and a warning.
+
+        Parameters
+        ----------
+        t : float
+            Time tag (s).
+        q : sequence of 4 floats
+            Attitude, scalar last; normalized (a warning is returned when
+            |q| differs from 1 by more than :data:`UNIT_TOLERANCE`).
+        w : sequence of 3 floats
+            Body rate (rad/s).
+        now : float, optional
+            Current output time ``t - delay`` (s), used to prune the buffer.
+
+        Returns
+        -------
+        status : str
+            ``"new"`` (taken), ``"same"`` (within the tolerance of the newest
+            sample: the same sample, ignored) or ``"old"`` (older than the
+            newest sample: rejected, nothing held changes).
+        warning : str or None
+            A message for the log, or None.
+
+        Raises
+        ------
+        ValueError
+            NaN or inf anywhere, or a zero quaternion; the message names the
+            component (``sample.q[2]``) and the value. Nothing held changes.
+        """
+        t = float(t)
+        if not math.isfinite(t):
+            raise ValueError(f"sample.t = {t!r} is not finite; sample refused.")
+        for i, x in enumerate(q):
+            if not math.isfinite(x):
+                raise ValueError(f"sample.q[{i + 1}] = {x!r} is not finite; sample at t = {t!r} refused.")
+        for i, x in enumerate(w):
+            if not math.isfinite(x):
+                raise ValueError(f"sample.w[{i + 1}] = {x!r} is not finite; sample at t = {t!r} refused.")
+        if not self.is_new(t):
+            if t < self._newest_t - TIME_TOLERANCE * max(1.0, abs(t)):
+                return "old", (f"sample.t = {t!r} is older than the newest sample held "
+                               f"(t = {self._newest_t!r}); sample ignored.")
+            return "same", None
+        x, y, z, s = (float(v) for v in q)
+        n = math.sqrt(x * x + y * y + z * z + s * s)
+        if n == 0.0:
+            raise ValueError(f"sample.q = {[x, y, z, s]} is a zero quaternion; sample at t = {t!r} refused.")
+        warning = None
+        if abs(n - 1.0) > UNIT_TOLERANCE:
+            warning = (f"sample.q = {[x, y, z, s]} at t = {t!r} has norm {n!r}, not 1; "
+                       f"normalized.")
+        qn = (x / n, y / n, z / n, s / n)
+        if self._buf and sum(a * b for a, b in zip(self._buf[-1][1], qn)) < 0.0:
+            qn = (-qn[0], -qn[1], -qn[2], -qn[3])
+        self._buf.append((t, qn, tuple(float(v) for v in w)))
+        self._streamed += 1
+        self._newest_t = t
+        self._prune(now)
+        self._rebuild()
+        return "new", warning
+
+    def _prune(self, now):
+        """Drop samples older than the window around the interval of ``now``."""
+        keep_from = len(self._buf) - self.window
+        if now is not None:
+            i = bisect_left(self._buf_t, now) - 1  # interval containing now (left at nodes)
+            if self.method == "propagate":
+                lead = 0
+            elif self.method == "squad":
+                lead = 1
+            else:
+                lead = (self.window - 2) // 2
+            keep_from = min(keep_from, max(0, i - lead))
+        if keep_from > 0:
+            del self._buf[:keep_from]
+
+    # ------------------------------------------------------------------ output
+    def output(self, t, torque=(0.0, 0.0, 0.0)):
+        """Attitude and rate at communication time ``t`` (the attitude at ``t - delay``).
+
+        Parameters
+        ----------
+        t : float
+            Communication time (s), non-decreasing from call to call.
+        torque : sequence of 3 floats
+            Body torque (N.m) applied since the previous call (used by the
+            plant and past the newest sample).
+
+        Returns
+        -------
+        q : tuple of 4 floats
+            Attitude, scalar last, sign-continuous from call to call.
+        w : tuple of 3 floats
+            Body rate (rad/s).
+        extrapolating : bool
+            True unless the output lies between two held samples.
+        ambiguous : bool
+            True when the interval being interpolated may rotate faster than
+            pi/T (the ambiguity rule of position-only methods).
+        """
+        tau = t - self.delay
+        q = w = None
+        extrap = True
+        amb = False
+        if self.method != "propagate":
+            tt = self._table_t
+            if self._table is not None and tt[0] <= tau <= tt[-1]:
+                i = max(0, bisect_left(tt, tau) - 1)
+                if self._seg_key != ("table", i):
+                    self._seg = self._table.segment(i)
+                    self._seg_amb = bool(self._table.ambiguous[i])
+                    self._seg_key = ("table", i)
+                q, w = self._seg(tau)
+                extrap, amb = False, self._seg_amb
+            elif self._itp is not None and self._buf_t[0] <= tau <= self._buf_t[-1]:
+                i = max(0, bisect_left(self._buf_t, tau) - 1)
+                if self._seg_key != ("buf", i):
+                    self._seg = self._itp.segment(i)
+                    self._seg_amb = bool(self._itp.ambiguous[i])
+                    self._seg_key = ("buf", i)
+                q, w = self._seg(tau)
+                extrap, amb = False, self._seg_amb
+        if q is None:
+            q, w = self._propagate(tau, torque)
+        lq = self._last_q
+        if lq is not None and lq[0] * q[0] + lq[1] * q[1] + lq[2] * q[2] + lq[3] * q[3] < 0.0:
+            q = (-q[0], -q[1], -q[2], -q[3])
+        self._last_q = q
+        return q, w, extrap, amb
+
+    def _anchor(self, tau):
+        """Newest held sample at or before ``tau`` as ``(t, q, w)``, or None."""
+        buf = self._buf
+        if buf and buf[-1][0] <= tau:
+            t, q, w = buf[-1]
+            if self._itp is not None:
+                if self._end_w is None:
+                    # rate at the end of the last segment: the exact derivative of the output
+                    self._end_w = tuple(self._itp.segment(len(buf) - 2)(t)[1])
+                w = self._end_w
+            return buf[-1][0], q, w
+        i = bisect_left(self._buf_t, tau + TIME_TOLERANCE * max(1.0, abs(tau))) - 1
+        if i >= 0:
+            return buf[i]
+        tt = self._table_t
+        i = bisect_left(tt, tau + TIME_TOLERANCE * max(1.0, abs(tau))) - 1
+        if i >= 0:
+            return self._table_rows[i]
+        return None
+
+    def _propagate(self, tau, torque):
+        """Plant / extrapolation from the newest sample at or before ``tau``."""
+        anchor = self._anchor(tau)
+        if anchor is not None and self._plant_anchor != anchor[0]:
+            self._plant = anchor
+            self._plant_anchor = anchor[0]
+            self._coasted = anchor[0]
+        t0, q0, w0 = self._plant
+        if tau <= t0:
+            return q0, w0
+        if self._isotropic and torque[0] == 0.0 and torque[1] == 0.0 and torque[2] == 0.0:
+            # torque-free symmetric body: constant rate, closed form from the plant state
+            self._coasted = tau
+            return S.coast(q0, w0, tau - t0), w0
+        if self._coasted > t0:
+            # a torque-free coast ended here: move the plant to its end first
+            q0 = S.coast(q0, w0, self._coasted - t0)
+            t0 = self._coasted
+        from .dynamics import rigid_body_step
+        J, Jinv = self._dynamics()
+        dt = tau - t0
+        n = max(1, int(math.ceil(dt / MAX_SUBSTEP - 1e-9)))
+        h = dt / n
+        q, w = q0, w0
+        tq = (float(torque[0]), float(torque[1]), float(torque[2]))
+        for _ in range(n):
+            q, w = rigid_body_step(q, w, h, tq, J, Jinv)
+        q = S.qnormalize(q)
+        self._plant = (tau, q, w)
+        self._coasted = tau
+        return q, w
