@@ -77,7 +77,7 @@ def window_size(method: str, degree: int = 3) -> int:
     if method == "squad":
         return 4
     if method == "polynomial":
-        return max(2, int(degree) + 1)
+        return max(2, (int(degree) + 1) // 2)
     return 2
 
 
@@ -131,8 +131,9 @@ class SampleStream:
             raise ValueError(f"Unknown `method` {method!r}; valid names: {', '.join(METHODS)}.")
         if timing not in TIMINGS:
             raise ValueError(f"Unknown `timing` {timing!r}; valid names: {', '.join(TIMINGS)}.")
-        if method == "polynomial" and (int(degree) != degree or degree < 1):
-            raise ValueError(f"`degree` must be a positive integer, got {degree!r}.")
+        if method == "polynomial" and (int(degree) != degree or degree < 3 or degree % 2 == 0):
+            raise ValueError(f"`degree` must be an odd integer >= 3 (a Hermite fit on the sample "
+                             f"rates over (degree+1)/2 samples), got {degree!r}.")
         if not (math.isfinite(delay) and delay >= 0.0):
             raise ValueError(f"`delay` must be finite and >= 0 s, got {delay!r}.")
         if not math.isfinite(start_time):
@@ -226,7 +227,8 @@ class SampleStream:
         if self.method == "slerp":
             opts["timing"] = self.timing
         if self.method == "polynomial":
-            opts["degree"] = min(self.degree, 2 * len(rows) - 1 if w is not None else len(rows) - 1)
+            # while fewer samples than the window arrived, the highest odd degree they allow
+            opts["degree"] = min(self.degree, 2 * len(rows) - 1)
         return Interpolator(t, q, w, method=self.method, **opts)
 
     def _uses_rates(self):
