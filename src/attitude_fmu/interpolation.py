@@ -1,0 +1,973 @@
+"""Attitude interpolation: every method of the design, behind one registry.
+
+Conventions (those of :mod:`attitude_fmu.quaternion`): quaternions
+``[x, y, z, w]`` scalar LAST, Hamilton product, reference-to-body attitude
+(``v_ref = R(q) v_body``), body rates ``w`` in BODY axes (rad/s),
+``q' = 1/2 q (x) [w, 0]``. Times in seconds, strictly increasing.
+
+Every method returns a unit, sign-continuous attitude and the body rate that
+is the exact derivative of that attitude, ``w = 2 vec(q* (x) q')``.
+
+One representation serves most methods. On interval ``i`` (``t_i <= t <=
+t_{i+1}``, ``T = t_{i+1} - t_i``, normalized time ``u = (t - t_i) / T``)
+
+.. math::
+
+    q(u) = A \\otimes \\exp(f(u)\\,\\varphi/2) \\otimes \\frac{p(u)}{|p(u)|},
+    \\qquad
+    w(u) = \\frac{f'(u)\\,\\mathrm{vec}(p^* [\\varphi, 0]\\, p)
+                  + 2\\,\\mathrm{vec}(p^* p')}{|p|^2\\,T}
+
+with ``A`` the start attitude, ``phi`` a rotation vector (rad, body axes of
+``A``), ``f`` the time function and ``p`` a polynomial per component:
+
+* ``linear``, ``hermite``, ``polynomial`` with ``mean_rate=False``: ``A = 1``,
+  ``phi = 0``, ``p`` the design's polynomial in the components;
+* the same with ``mean_rate=True``: ``A = q_i``, ``phi`` the rotation that
+  joins ``q_i`` to ``q_{i+1}`` on the branch the rates predict, ``f(u) = u``,
+  and ``p`` fitted to what is left (``p = 1`` for a constant-rate spin);
+* ``slerp``: ``A = q_i``, ``p = 1``, ``f`` the timing.
+
+``A (x) p`` and ``A (x) [e, 0] (x) p`` (``e = phi/|phi|``) and both
+numerators of ``w`` are polynomials in ``u``, precomputed per interval, so an
+evaluation costs Horner sums and one ``sin``/``cos``. ``squad`` and
+``propagate`` have their own evaluators. :meth:`Interpolator.segment` gives
+the same mathematics on plain Python floats for per-step callers.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from . import _scalar as S
+from . import quaternion as Q
+from ._checks import as_array, as_query, as_times, as_vectors
+
+__all__ = ["METHODS", "TIMINGS", "MEAN_RATE", "AMBIGUOUS_ANGLE", "Interpolator", "interpolate"]
+
+#: Default of ``mean_rate`` for the rate-using methods (hermite, polynomial).
+#: See docs/interpolation.md for the measurements behind it.
+MEAN_RATE = False
+
+#: From positions alone an interval is flagged ambiguous when its short-way
+#: angle exceeds this (rad): a modest rate error then makes the other way
+#: round as likely (the design's pi/T rule).
+AMBIGUOUS_ANGLE = 0.9 * math.pi
+
+#: Below this norm of vec(q_i* q_{i+1}) the rotation axis of the relative
+#: attitude is rounding noise; the axis then comes from the rates.
+_AXIS_MIN = 1e-4
+
+#: Queries are evaluated in blocks of this many (fits the caches).
+_BLOCK = 8192
+
+TIMINGS = ("linear", "smoothstep", "smootherstep", "rates")
+_TIMING_POLY = {
+    "smoothstep": (0.0, 0.0, 3.0, -2.0),
+    "smootherstep": (0.0, 0.0, 0.0, 10.0, -15.0, 6.0),
+}
+_IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+# --------------------------------------------------------------------------
+# Small numpy helpers on quaternion arrays (..., 4)
+
+def _conv(a, b):
+    """Coefficients of the quaternion product of two polynomials.
+
+    ``a`` (K, na, 4), ``b`` (K, nb, 4), ascending powers -> (K, na+nb-1, 4).
+    """
+    K, na, _ = a.shape
+    nb = b.shape[1]
+    out = np.zeros((K, na + nb - 1, 4))
+    for i in range(na):
+        out[:, i:i + nb] += Q.multiply(a[:, i:i + 1], b)
+    return out
+
+
+def _pure(v):
+    """Pure quaternion ``[v, 0]`` of vectors (..., 3)."""
+    return np.concatenate([v, np.zeros(v.shape[:-1] + (1,))], axis=-1)
+
+
+def _horner(C, u):
+    """Evaluate polynomials with coefficients ``C`` (n, ..., B) ascending at ``u`` (B,)."""
+    acc = C[-1].copy()
+    for k in range(C.shape[0] - 2, -1, -1):
+        acc *= u
+        acc += C[k]
+    return acc
+
+
+def _horner_s(C, u):
+    """Scalar twin of :func:`_horner`: ``C`` is a tuple (descending powers) of tuples."""
+    it = iter(C)
+    acc = list(next(it))
+    n = len(acc)
+    for c in it:
+        for j in range(n):
+            acc[j] = acc[j] * u + c[j]
+    return acc
+
+
+def _poly_s(c, u):
+    """Scalar polynomial (coefficients descending) and its derivative at ``u``."""
+    v = 0.0
+    d = 0.0
+    for a in c:
+        d = d * u + v
+        v = v * u + a
+    return v, d
+
+
+def _poly_d(c, u):
+    """numpy twin of :func:`_poly_s`: ``c`` (n, B) descending powers."""
+    v = np.zeros_like(u)
+    d = np.zeros_like(u)
+    for a in c:
+        d *= u
+        d += v
+        v *= u
+        v += a
+    return v, d
+
+
+# --------------------------------------------------------------------------
+# Branches: the sign chain and the rotation of each interval
+
+def _nearest_branch(d, pred, keep_sign=False):
+    """Rotation vector ``phi`` with ``exp(phi/2) = +-d`` nearest to ``pred`` (rad).
+
+    ``d`` (K, 4) unit relative attitudes, ``pred`` (K, 3) predicted rotation
+    vectors. The candidates are ``(2 theta + 2 pi k) e`` for the axis ``e`` and
+    half-angle ``theta`` of ``d``; ``flip`` is True where ``exp(phi/2) = -d``.
+    Where ``d`` is within 1e-4 of +-1 its axis is rounding noise: the axis is
+    then taken from ``pred``, the turns from ``|pred|``, and the small rest of
+    ``d`` added (``exp(phi/2)`` is then ``+-d`` to within ~1e-4 |k|).
+    With ``keep_sign`` only ``exp(phi/2) = +d`` qualifies (turns of 4 pi).
+    """
+    v = d[:, :3]
+    s = np.sqrt(np.einsum("ij,ij->i", v, v))
+    c = d[:, 3]
+    pn = np.sqrt(np.einsum("ij,ij->i", pred, pred))
+    ep = np.where(pn[:, None] > 0.0, pred / np.where(pn > 0.0, pn, 1.0)[:, None],
+                  np.array([1.0, 0.0, 0.0]))
+    good = s > _AXIS_MIN
+    e = np.where(good[:, None], v / np.where(good, s, 1.0)[:, None], ep)
+    theta = np.arctan2(s, c)                       # [0, pi]
+    a = np.einsum("ij,ij->i", pred, e)
+    per = 2.0 if keep_sign else 1.0
+    k = per * np.round((a - 2.0 * theta) / (per * 2.0 * math.pi))
+    phi = ((2.0 * theta + 2.0 * math.pi * k)[:, None]) * e
+    flip = (k % 2) != 0
+    if not np.all(good):
+        bad = ~good
+        sig = np.where(c[bad] < 0.0, -1.0, 1.0)
+        psi = 2.0 * Q.log(d[bad] * sig[:, None])
+        x = pn[bad] / (2.0 * math.pi)
+        m = np.round(x)
+        if keep_sign:   # the parity of m must give back the sign of d
+            wrong = np.where(m % 2 != 0, -1.0, 1.0) != sig
+            m = np.where(wrong, np.where(x > m, m + 1.0, m - 1.0), m)
+        phi[bad] = (2.0 * math.pi * m)[:, None] * ep[bad] + psi
+        flip[bad] = (sig * np.where(m % 2 != 0, -1.0, 1.0)) < 0.0
+    return phi, flip
+
+
+def _branches(q, w, t):
+    """Sign-continuous samples and the rotation vector of each interval.
+
+    Without rates each interval takes the short way (``|phi| <= pi``). With
+    rates, the rotation is the one joining the samples that lies nearest to
+    the rate prediction ``T (w_i + w_{i+1}) / 2``: any angle, turns included.
+
+    Returns
+    -------
+    Qc : ndarray, shape (N, 4)
+        Samples with signs chained so that ``Qc[i] (x) exp(phi_i / 2) = Qc[i+1]``.
+    phi : ndarray, shape (N-1, 3)
+        Rotation vectors (rad) in the body axes of ``Qc[i]``.
+    ambiguous : ndarray of bool, shape (N-1,)
+        The pi/T rule.
+    """
+    T = np.diff(t)
+    d = Q.multiply(Q.conjugate(q[:-1]), q[1:])
+    v = d[:, :3]
+    s = np.sqrt(np.einsum("ij,ij->i", v, v))
+    c = d[:, 3]
+    ambiguous = 2.0 * np.arctan2(s, np.abs(c)) > AMBIGUOUS_ANGLE
+    if w is None:
+        flip = c < 0.0
+        phi = 2.0 * Q.log(np.where(flip[:, None], -d, d))
+    else:
+        wn = np.sqrt(np.einsum("ij,ij->i", w, w))
+        ambiguous |= np.maximum(wn[:-1], wn[1:]) * T > math.pi
+        phi, flip = _nearest_branch(d, 0.5 * T[:, None] * (w[:-1] + w[1:]))
+    signs = np.concatenate([[1.0], np.cumprod(np.where(flip, -1.0, 1.0))])
+    return q * signs[:, None], phi, ambiguous
+
+
+# --------------------------------------------------------------------------
+# The polynomial form and its two evaluators
+
+class _Form:
+    """Per-interval coefficients of ``q = A exp(f phi/2) p/|p|`` (see module docstring).
+
+    Attributes hold arrays over K intervals: ``t0``, ``T`` (K,), ``PA`` and
+    ``PB`` (n, 4, K) ascending powers (``PB`` None when every ``phi`` is 0),
+    ``theta`` (K,) = ``|phi|/2``, and either ``V`` (2n-1, 3, K) for ``f = u``
+    or ``V1`` (2n-1, 3, K) and ``V2`` (2n-2, 3, K) for another timing ``F``
+    (descending coefficients (nf, K), or a callable pair).
+    """
+
+    def __init__(self, t0, T, A, phi, p, normalize=True, timing=None):
+        K, n, _ = p.shape
+        self.t0 = t0
+        self.T = T
+        self.normalize = normalize
+        self.timing = timing                 # None | ("poly", F desc (nf, K)) | ("call", f, df)
+        th = 0.5 * np.sqrt(np.einsum("ij,ij->i", phi, phi))
+        if A is None:
+            PA = p
+        else:
+            PA = Q.multiply(A[:, None, :], p)
+        self.PA = np.ascontiguousarray(PA.transpose(1, 2, 0))
+        if np.any(th > 0.0):
+            e = phi / np.where(th > 0.0, 2.0 * th, 1.0)[:, None]
+            B = Q.multiply(A, _pure(e))
+            self.PB = np.ascontiguousarray(Q.multiply(B[:, None, :], p).transpose(1, 2, 0))
+            self.theta = th
+            pc = Q.conjugate(p)
+            V1 = _conv(pc, Q.multiply(_pure(phi)[:, None, :], p))[..., :3]
+        else:
+            self.PB = None
+            self.theta = None
+            V1 = None
+        if n > 1:
+            dp = p[:, 1:] * np.arange(1, n, dtype=float)[None, :, None]
+            V2 = 2.0 * _conv(Q.conjugate(p), dp)[..., :3]
+        else:
+            V2 = np.zeros((K, 1, 3))
+        if timing is None:
+            V = np.zeros((K, 2 * n - 1, 3))
+            V[:, :V2.shape[1]] += V2
+            if V1 is not None:
+                V += V1
+            self.V = np.ascontiguousarray(V.transpose(1, 2, 0))
+            self.V1 = self.V2 = None
+        else:
+            self.V = None
+            if V1 is None:
+                V1 = np.zeros((K, 1, 3))
+            self.V1 = np.ascontiguousarray(V1.transpose(1, 2, 0))
+            self.V2 = np.ascontiguousarray(V2.transpose(1, 2, 0))
+
+    # ---- batch
+    def evaluate(self, idx, tq, q_out, w_out):
+        """Fill ``q_out`` (4, B) and ``w_out`` (3, B) for intervals ``idx`` at times ``tq``."""
+        T = self.T[idx]
+        u = (tq - self.t0[idx]) / T
+        pa = _horner(self.PA[:, :, idx], u)
+        n2 = pa[0] * pa[0] + pa[1] * pa[1] + pa[2] * pa[2] + pa[3] * pa[3]
+        if self.timing is None:
+            g = u
+        elif self.timing[0] == "poly":
+            g, gd = _poly_d(self.timing[1][:, idx], u)
+        else:
+            g = np.asarray(self.timing[1](u), dtype=float) * np.ones_like(u)
+            gd = np.asarray(self.timing[2](u), dtype=float) * np.ones_like(u)
+        if self.PB is not None:
+            ang = self.theta[idx] * g
+            pb = _horner(self.PB[:, :, idx], u)
+            np.multiply(np.cos(ang), pa, out=q_out)
+            q_out += np.sin(ang) * pb
+        else:
+            q_out[...] = pa
+        den = n2 * T
+        if self.normalize:
+            q_out /= np.sqrt(n2)
+        if self.V is not None:
+            w_out[...] = _horner(self.V[:, :, idx], u)
+        else:
+            w_out[...] = gd * _horner(self.V1[:, :, idx], u)
+            w_out += _horner(self.V2[:, :, idx], u)
+        w_out /= den
+
+    # ---- scalar
+    def segment(self, i):
+        def desc(C):
+            return tuple(tuple(r) for r in C[::-1, :, i].tolist())
+        tim = self.timing
+        if tim is not None and tim[0] == "poly":
+            tim = ("poly", tuple(tim[1][:, i].tolist()))
+        return _PolySegment(
+            float(self.t0[i]), float(self.T[i]), desc(self.PA),
+            None if self.PB is None else desc(self.PB),
+            0.0 if self.theta is None else float(self.theta[i]),
+            None if self.V is None else desc(self.V),
+            None if self.V1 is None else desc(self.V1),
+            None if self.V2 is None else desc(self.V2),
+            tim, self.normalize)
+
+
+class _PolySegment:
+    """Plain-float evaluator of one interval of a :class:`_Form` (no numpy inside the call).
+
+    ``seg(t) -> (q, w)``: tuples of 4 and 3 floats. Valid for any ``t``; it is
+    meant for ``t`` in the interval it was made for.
+    """
+
+    __slots__ = ("t0", "T", "pa", "pb", "theta", "v", "v1", "v2", "timing", "normalize")
+
+    def __init__(self, t0, T, pa, pb, theta, v, v1, v2, timing, normalize):
+        self.t0, self.T, self.pa, self.pb, self.theta = t0, T, pa, pb, theta
+        self.v, self.v1, self.v2, self.timing, self.normalize = v, v1, v2, timing, normalize
+
+    def __call__(self, t):
+        T = self.T
+        u = (t - self.t0) / T
+        ax, ay, az, aw = _horner_s(self.pa, u)
+        n2 = ax * ax + ay * ay + az * az + aw * aw
+        tim = self.timing
+        if tim is None:
+            g = u
+        elif tim[0] == "poly":
+            g, gd = _poly_s(tim[1], u)
+        else:
+            g = float(tim[1](u))
+            gd = float(tim[2](u))
+        if self.pb is not None:
+            ang = self.theta * g
+            c = math.cos(ang)
+            s = math.sin(ang)
+            bx, by, bz, bw = _horner_s(self.pb, u)
+            ax = c * ax + s * bx
+            ay = c * ay + s * by
+            az = c * az + s * bz
+            aw = c * aw + s * bw
+        den = n2 * T
+        if self.normalize:
+            r = math.sqrt(n2)
+            ax, ay, az, aw = ax / r, ay / r, az / r, aw / r
+        if self.v is not None:
+            vx, vy, vz = _horner_s(self.v, u)
+        else:
+            vx, vy, vz = _horner_s(self.v1, u)
+            ux, uy, uz = _horner_s(self.v2, u)
+            vx, vy, vz = gd * vx + ux, gd * vy + uy, gd * vz + uz
+        return (ax, ay, az, aw), (vx / den, vy / den, vz / den)
+
+
+# --------------------------------------------------------------------------
+# Fits of p
+
+def _windows(N, m):
+    """Sample indices (N-1, m) of the window of each interval, centred like SPICE CK type 5."""
+    i = np.arange(N - 1)
+    start = np.clip(i + 1 - m // 2, 0, N - m)
+    return start[:, None] + np.arange(m)[None, :]
+
+
+def _residuals(t, Qc, w, phi, win, mean_rate):
+    """Nodes u (K, m), values r (K, m, 4) and u-derivatives dr (K, m, 4) of the fitted function.
+
+    ``r_j = exp(-u_j phi/2) (x) A* (x) q_j`` with ``A = q_i`` (``mean_rate``),
+    or ``r_j = q_j`` (``A = 1``, ``phi = 0``), and
+    ``dr/du = 1/2 (r (x) [T w, 0] - [phi, 0] (x) r)``.
+    """
+    K = len(t) - 1
+    T = np.diff(t)
+    u = (t[win] - t[:-1, None]) / T[:, None]
+    qj = Qc[win]
+    if mean_rate:
+        E = Q.exp(-0.5 * u[..., None] * phi[:, None, :])
+        r = Q.multiply(E, Q.multiply(Q.conjugate(Qc[:-1])[:, None, :], qj))
+    else:
+        r = qj
+    dr = None
+    if w is not None:
+        dr = 0.5 * Q.multiply(r, _pure(T[:, None, None] * w[win]))
+        if mean_rate:
+            dr -= 0.5 * Q.multiply(_pure(phi)[:, None, :], r)
+    del K
+    return u, r, dr
+
+
+def _fit_hermite2(r, dr):
+    """Cubic from values and u-derivatives at u = 0 and 1 (the design's 3rd order), (K, 4, 4)."""
+    p0, p1 = r[:, 0], r[:, 1]
+    d0, d1 = dr[:, 0], dr[:, 1]
+    return np.stack([p0, d0, 3.0 * (p1 - p0) - 2.0 * d0 - d1,
+                     2.0 * (p0 - p1) + d0 + d1], axis=1)
+
+
+def _fit_general(u, r, dr, degree):
+    """Least-squares (exact when square) polynomial of ``degree`` through values (and derivatives)."""
+    K, m = u.shape
+    powers = np.arange(degree + 1, dtype=float)
+    rows = u[..., None] ** powers                                 # (K, m, n)
+    rhs = r
+    if dr is not None:
+        drows = np.zeros_like(rows)
+        drows[..., 1:] = powers[1:] * u[..., None] ** powers[:-1]
+        rows = np.concatenate([rows, drows], axis=1)
+        rhs = np.concatenate([r, dr], axis=1)
+    if rows.shape[1] == degree + 1:
+        return np.linalg.solve(rows, rhs)
+    return np.linalg.pinv(rows) @ rhs
+
+
+# --------------------------------------------------------------------------
+# squad
+
+class _Squad:
+    """Shoemake's squad per interval, with exact derivative.
+
+    ``q(u) = S1 (x) exp(h L)``, ``S1 = q_i exp(u phi/2)``,
+    ``S2 = a_i exp(u psi/2)``, ``L = log(S1* S2)``, ``h = 2u(1-u)``.
+    The inner points ``a_i`` (leaving ``q_i``) and ``b_{i+1}`` (arriving at
+    ``q_{i+1}``, with ``a_i exp(psi/2) = b_{i+1}``) give the rate
+    ``Omega_i`` at each sample from both sides, so the curve is C1.
+    """
+
+    def __init__(self, t, Qc, phi):
+        T = np.diff(t)
+        N = len(t)
+        vel = phi / T[:, None]
+        Om = np.empty((N, 3))
+        Om[0] = vel[0]
+        Om[-1] = vel[-1]
+        if N > 2:
+            Ta, Tb = T[:-1, None], T[1:, None]
+            Om[1:-1] = (Tb * vel[:-1] + Ta * vel[1:]) / (Ta + Tb)
+        L0 = 0.25 * (T[:, None] * Om[:-1] - phi)     # log(q_i* a_i)
+        L1 = 0.25 * (phi - T[:, None] * Om[1:])      # log(q_{i+1}* b_{i+1})
+        a = Q.multiply(Qc[:-1], Q.exp(L0))
+        b = Q.multiply(Qc[1:], Q.exp(L1))
+        # psi: rotation a -> b on the branch nearest phi (b* a differs from phi by little)
+        psi, _ = _nearest_branch(Q.multiply(Q.conjugate(a), b), phi, keep_sign=True)
+        self.t0 = t[:-1]
+        self.T = T
+        self.A = Qc[:-1].T.copy()
+        self.phi = phi.T.copy()
+        self.a = a.T.copy()
+        self.psi = psi.T.copy()
+
+    def evaluate(self, idx, tq, q_out, w_out):
+        T = self.T[idx]
+        u = (tq - self.t0[idx]) / T
+        q, w = _squad_eval(np, self.A[:, idx], self.phi[:, idx], self.a[:, idx],
+                           self.psi[:, idx], u, T)
+        q_out[...] = q
+        w_out[...] = w
+
+    def segment(self, i):
+        return _SquadSegment(float(self.t0[i]), float(self.T[i]),
+                             tuple(self.A[:, i].tolist()), tuple(self.phi[:, i].tolist()),
+                             tuple(self.a[:, i].tolist()), tuple(self.psi[:, i].tolist()))
+
+
+def _mul(p, q):
+    px, py, pz, pw = p
+    qx, qy, qz, qw = q
+    return (pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw,
+            pw * qw - px * qx - py * qy - pz * qz)
+
+
+def _squad_eval(xp, A, phi, a, psi, u, T):
+    """squad attitude and rate; ``xp`` is ``np`` (arrays over queries) or ``math`` (floats)."""
+    sqrt, sin, cos, atan2 = xp.sqrt, xp.sin, xp.cos, (xp.arctan2 if xp is np else xp.atan2)
+
+    def where(c, x, y):
+        return xp.where(c, x, y) if xp is np else (x if c else y)
+
+    def exph(v, uu):
+        # exp(uu v / 2)
+        x, y, z = (0.5 * uu * v[0], 0.5 * uu * v[1], 0.5 * uu * v[2])
+        n = sqrt(x * x + y * y + z * z)
+        small = n < 1e-4
+        n2 = n * n
+        sc = where(small, 1.0 - n2 / 6.0 + n2 * n2 / 120.0, sin(n) / where(small, 1.0, n))
+        return (x * sc, y * sc, z * sc, cos(n))
+
+    S1 = _mul(A, exph(phi, u))
+    S2 = _mul(a, exph(psi, u))
+    D = _mul((-S1[0], -S1[1], -S1[2], S1[3]), S2)
+    hp = (0.5 * phi[0], 0.5 * phi[1], 0.5 * phi[2], 0.0 * u)
+    hs = (0.5 * psi[0], 0.5 * psi[1], 0.5 * psi[2], 0.0 * u)
+    m1 = _mul(hp, D)
+    m2 = _mul(D, hs)
+    Dd = tuple(m2[k] - m1[k] for k in range(4))
+    vx, vy, vz, c = D
+    s = sqrt(vx * vx + vy * vy + vz * vz)
+    b = atan2(s, c)
+    small = s < 1e-3
+    ss = where(small, 1.0, s)
+    g = where(small, 1.0 + s * s / 6.0 + 3.0 * s ** 4 / 40.0, b / ss)
+    H = where(small, -2.0 / 3.0 - s * s / 5.0, (c * s - b) / (ss * ss * ss))
+    vv = vx * Dd[0] + vy * Dd[1] + vz * Dd[2]
+    k1 = vv * H - Dd[3]
+    L = (g * vx, g * vy, g * vz)
+    Ld = (g * Dd[0] + vx * k1, g * Dd[1] + vy * k1, g * Dd[2] + vz * k1)
+    h = 2.0 * u * (1.0 - u)
+    hd = 2.0 - 4.0 * u
+    x = (h * L[0], h * L[1], h * L[2])
+    xd = tuple(hd * L[k] + h * Ld[k] for k in range(3))
+    an = sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
+    a2 = an * an
+    sinc = where(an < 1e-4, 1.0 - a2 / 6.0 + a2 * a2 / 120.0, sin(an) / where(an < 1e-4, 1.0, an))
+    sa = where(an < 1e-3, 1.0, an)
+    K = where(an < 1e-3, -1.0 / 3.0 + a2 / 30.0, (cos(an) - sinc) / (sa * sa))
+    xx = x[0] * xd[0] + x[1] * xd[1] + x[2] * xd[2]
+    E = (x[0] * sinc, x[1] * sinc, x[2] * sinc, cos(an))
+    Ed = tuple(xd[k] * sinc + x[k] * xx * K for k in range(3)) + (-sinc * xx,)
+    q = _mul(S1, E)
+    Ec = (-E[0], -E[1], -E[2], E[3])
+    r1 = _mul(Ec, _mul((phi[0], phi[1], phi[2], 0.0 * u), E))
+    r2 = _mul(Ec, Ed)
+    w = tuple((r1[k] + 2.0 * r2[k]) / T for k in range(3))
+    if xp is np:
+        return np.stack(q), np.stack(w)
+    return q, w
+
+
+class _SquadSegment:
+    """Plain-float squad on one interval: ``seg(t) -> (q, w)`` tuples."""
+
+    __slots__ = ("t0", "T", "A", "phi", "a", "psi")
+
+    def __init__(self, t0, T, A, phi, a, psi):
+        self.t0, self.T, self.A, self.phi, self.a, self.psi = t0, T, A, phi, a, psi
+
+    def __call__(self, t):
+        u = (t - self.t0) / self.T
+        return _squad_eval(math, self.A, self.phi, self.a, self.psi, u, self.T)
+
+
+# --------------------------------------------------------------------------
+# Extrapolation by coasting (constant body rate)
+
+class _CoastSegment:
+    """Attitude at constant body rate from an end sample: ``q_e (x) exp(w_e (t - t_e)/2)``."""
+
+    __slots__ = ("t0", "q0", "w0")
+
+    def __init__(self, t0, q0, w0):
+        self.t0, self.q0, self.w0 = t0, q0, w0
+
+    def __call__(self, t):
+        return S.coast(self.q0, self.w0, t - self.t0), self.w0
+
+
+def _coast(q0, w0, dt):
+    """numpy twin of :class:`_CoastSegment`: q (M, 4), w (M, 3)."""
+    qq = Q.multiply(q0, Q.exp(0.5 * dt[:, None] * w0))
+    return qq, np.broadcast_to(w0, (len(dt), 3)).copy()
+
+
+# --------------------------------------------------------------------------
+# The registry
+
+class _Method(NamedTuple):
+    needs_rates: bool
+    description: str
+
+
+#: Every interpolation method, by name.
+METHODS = {
+    "linear": _Method(False, "element-wise linear in the components, normalized (C0, order 2)"),
+    "slerp": _Method(False, "rotation about the eigen-axis with a time function f (C0; C1-smoothed with timing='rates')"),
+    "hermite": _Method(True, "cubic per component from q and q' at both ends (C1, order 4)"),
+    "polynomial": _Method(False, "Hermite (with w) or Lagrange (without) over a sliding window, or least squares"),
+    "squad": _Method(False, "Shoemake's spherical quadrangle, from positions (C1)"),
+    "propagate": _Method(True, "rigid-body dynamics integrated from each sample (needs inertia)"),
+}
+
+
+def _check_method(method):
+    if not isinstance(method, str) or method not in METHODS:
+        raise ValueError(f"Unknown `method` {method!r}; valid methods are: {', '.join(METHODS)}.")
+    return method
+
+
+def _timing_pair(timing):
+    """(f, f') from a callable or a (f, f') pair; f' by central differences when absent."""
+    if isinstance(timing, tuple) and len(timing) == 2 and all(callable(x) for x in timing):
+        return timing
+    f = timing
+    h = 1e-6
+
+    def df(u):
+        return (np.asarray(f(u + h), dtype=float) - np.asarray(f(u - h), dtype=float)) / (2 * h)
+    return f, df
+
+
+class Interpolator:
+    """Continuous attitude and body rate from time-tagged attitude samples.
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+        Sample times (s), strictly increasing, N >= 2.
+    q : array_like, shape (N, 4)
+        Attitudes ``[x, y, z, w]`` (scalar last, reference to body). Normalized;
+        a norm farther than 1e-3 from 1 raises. Signs are free: the samples are
+        made sign-continuous (from the rates when given).
+    w : array_like, shape (N, 3), optional
+        Body rates (rad/s, body axes). Needed by ``hermite``, ``propagate`` and
+        ``slerp`` with ``timing="rates"``; with them ``polynomial`` is a
+        Hermite fit; every method takes the branch (and turns) of each
+        interval from them.
+    method : str
+        One of :data:`METHODS`:
+
+        ``"linear"``
+            ``q = q_i + u (q_{i+1} - q_i)``, normalized (``normalize=False``:
+            raw). C0, order 2.
+        ``"slerp"``
+            ``q = q_i (x) exp(f(u) phi/2)`` with ``phi`` the rotation vector
+            from ``q_i`` to ``q_{i+1}``. C0 (rate jumps at samples), order 2.
+        ``"hermite"``
+            The design's cubic per component, from ``q`` and
+            ``q' = 1/2 q (x) [w, 0]`` at both ends. C1, order 4.
+        ``"polynomial"``
+            Degree ``degree`` (odd). With ``w``: Hermite on q and q' over
+            (degree+1)/2 samples (SPICE CK type 5 subtype 0). Without:
+            Lagrange over degree+1 samples (subtype 1). With ``window`` more
+            samples than that, a least-squares fit that smooths noise but no
+            longer passes through the samples. C1 with rates, C0 without;
+            order degree+1. High orders oscillate between samples (Runge's
+            phenomenon) and amplify noise: keep the degree low (3..11) unless
+            the data are smooth and exact.
+        ``"squad"``
+            Shoemake's spherical quadrangle, positions only. C1, order 2.
+        ``"propagate"``
+            The rigid-body dynamics integrated from sample i across interval
+            i (needs ``w`` and ``inertia``). C0 at best (jumps where a sample
+            disagrees with the propagation).
+    timing : str or callable or (callable, callable)
+        slerp's time function ``f`` (``f(0) = 0``, ``f(1) = 1``):
+        ``"linear"``, ``"smoothstep"`` (3u^2-2u^3), ``"smootherstep"``
+        (6u^5-15u^4+10u^3), ``"rates"`` (a cubic whose end slopes match the
+        sample rates projected on the rotation axis; needs ``w``), a callable
+        accepting arrays, or a pair ``(f, df/du)``. Without the derivative it
+        is taken by central differences (error ~1e-10).
+    degree : int, optional
+        Polynomial degree (``polynomial`` only; default 7).
+    window : int, optional
+        Samples per fit (``polynomial`` only); more than the degree needs
+        gives a least-squares fit.
+    mean_rate : bool
+        ``hermite``/``polynomial``: fit the polynomial to what remains after
+        removing the constant rotation joining ``q_i`` to ``q_{i+1}`` on the
+        branch the rates predict (exact for constant-rate spin at any number
+        of turns per step). ``False`` is the design's formula verbatim (and
+        SPICE's). Default :data:`MEAN_RATE`.
+    normalize : bool
+        Normalize the polynomial methods' output (default). ``False`` returns
+        the raw polynomial (the design's form); the rate is still that of the
+        attitude it represents.
+    extrapolate : bool
+        Allow queries outside ``[t[0], t[-1]]``: the attitude is propagated from
+        the end sample at its rate (its sample rate ``w`` when given, else the
+        method's rate there), or with the rigid-body dynamics when ``inertia``
+        is given.
+    inertia : array_like, shape (3, 3) or (3,), optional
+        Body inertia (kg.m2), for ``propagate`` and dynamic extrapolation.
+    torque : array_like, shape (3,), optional
+        Constant external torque (N.m, body axes) for those.
+    step : float, optional
+        Integrator step (s) for those.
+
+    Attributes
+    ----------
+    t, q, w : ndarray
+        Validated samples; ``q`` unit and sign-continuous (the chain the
+        interpolation uses), ``w`` None when not given.
+    ambiguous : ndarray of bool, shape (N-1,)
+        Intervals whose rotation cannot be told from positions alone: the
+        short-way angle exceeds :data:`AMBIGUOUS_ANGLE`, or ``|w| T > pi``.
+        Methods given rates resolve them; without rates they take the short way.
+    """
+
+    def __init__(self, t, q, w=None, method="hermite", *, timing="linear", degree=None,
+                 window=None, mean_rate=MEAN_RATE, normalize=True, extrapolate=False,
+                 inertia=None, torque=None, step=None):
+        method = _check_method(method)
+        t = as_times(t, "t", min_count=2)
+        N = t.size
+        q = Q.as_quaternion(q, "q")
+        if q.shape != (N, 4):
+            raise ValueError(f"Expected `q` to have shape ({N}, 4), got {q.shape}.")
+        if w is not None:
+            w = as_vectors(w, "w", (N, 3))
+        spec = METHODS[method]
+        needs_w = spec.needs_rates or (method == "slerp" and isinstance(timing, str) and timing == "rates")
+        if needs_w and w is None:
+            what = "method='slerp' with timing='rates'" if method == "slerp" else f"method={method!r}"
+            raise ValueError(f"{what} needs the body rates `w` (shape ({N}, 3), rad/s); got w=None.")
+        if method != "slerp" and not (isinstance(timing, str) and timing == "linear"):
+            raise ValueError(f"`timing` applies to method='slerp' only; got timing={timing!r} "
+                             f"with method={method!r}.")
+        if method != "polynomial":
+            if degree is not None and not (method == "hermite" and degree == 3):
+                raise ValueError(f"`degree` applies to method='polynomial' only; got degree={degree!r} "
+                                 f"with method={method!r}.")
+            if window is not None:
+                raise ValueError(f"`window` applies to method='polynomial' only; got window={window!r} "
+                                 f"with method={method!r}.")
+        self.method = method
+        self.t = t
+        self.w = w
+        self.extrapolate = bool(extrapolate)
+        self.mean_rate = bool(mean_rate)
+        self.normalize = bool(normalize)
+        self.inertia = None
+        self.torque = None
+        self.step = step
+        if inertia is not None or method == "propagate":
+            self._set_dynamics(inertia, torque, step)
+        elif torque is not None:
+            raise ValueError("`torque` needs `inertia` (shape (3, 3) or (3,), kg.m2); got inertia=None.")
+
+        Qc, phi, self.ambiguous = _branches(q, w, t)
+        self.q = Qc
+        self._phi = phi
+        T = np.diff(t)
+        if method == "linear":
+            r = np.stack([Qc[:-1], Qc[1:] - Qc[:-1]], axis=1)
+            self._form = _Form(t[:-1], T, None, np.zeros((N - 1, 3)), r, self.normalize)
+        elif method == "slerp":
+            self._form = self._build_slerp(Qc, phi, T, timing)
+        elif method in ("hermite", "polynomial"):
+            self._form = self._build_polynomial(Qc, phi, T, degree, window)
+        elif method == "squad":
+            self._form = _Squad(t, Qc, phi)
+        else:  # propagate
+            self._form = _Propagation(self, Qc)
+
+        # extrapolation from both ends
+        # from the curve's ends (the samples, except for least squares), at the
+        # sample rates when given, else at the method's rates there
+        qe, we = self._eval_interior(np.array([t[-1], t[0]]), np.array([N - 2, 0]))
+        if w is not None:
+            we = w[[-1, 0]]
+        self._ends = ((t[-1], qe[0], we[0]), (t[0], qe[1], we[1]))
+
+    # ---- construction helpers
+    def _set_dynamics(self, inertia, torque, step):
+        if inertia is None:
+            raise ValueError("method='propagate' needs `inertia` (shape (3, 3) or (3,), kg.m2); got inertia=None.")
+        from ._checks import as_inertia
+        self.inertia = as_inertia(inertia, "inertia")
+        if torque is not None:
+            torque = as_vectors(torque, "torque", (3,))
+        self.torque = torque
+        if step is not None:
+            step = float(as_array(step, "step"))
+            if not step > 0.0:
+                raise ValueError(f"`step` must be a positive time (s); got {step!r}.")
+        self.step = step
+
+    def _build_slerp(self, Qc, phi, T, timing):
+        K = len(T)
+        A = Qc[:-1]
+        tim = None
+        if isinstance(timing, str):
+            if timing not in TIMINGS:
+                raise ValueError(f"Unknown `timing` {timing!r}; valid timings are: "
+                                 f"{', '.join(TIMINGS)}, or a callable f(u) with f(0)=0, f(1)=1.")
+            if timing in _TIMING_POLY:
+                F = np.array(_TIMING_POLY[timing])[::-1, None] * np.ones((1, K))
+                tim = ("poly", np.ascontiguousarray(F))
+            elif timing == "rates":
+                ang = np.sqrt(np.einsum("ij,ij->i", phi, phi))
+                ok = ang > 1e-12
+                e = phi / np.where(ok, ang, 1.0)[:, None]
+                m0 = np.where(ok, T * np.einsum("ij,ij->i", self.w[:-1], e) / np.where(ok, ang, 1.0), 1.0)
+                m1 = np.where(ok, T * np.einsum("ij,ij->i", self.w[1:], e) / np.where(ok, ang, 1.0), 1.0)
+                F = np.stack([m0 + m1 - 2.0, 3.0 - 2.0 * m0 - m1, m0, np.zeros(K)])
+                tim = ("poly", F)
+        elif callable(timing) or isinstance(timing, tuple):
+            f, df = _timing_pair(timing)
+            try:
+                ends = np.asarray(f(np.array([0.0, 1.0])), dtype=float)
+            except Exception as exc:  # noqa: BLE001 - report what the callable did
+                raise ValueError(f"`timing` callable failed on u=[0, 1]: {exc!r}") from None
+            if ends.shape != (2,) or abs(ends[0]) > 1e-12 or abs(ends[1] - 1.0) > 1e-12:
+                raise ValueError(f"`timing` must satisfy f(0) = 0 and f(1) = 1 (and accept arrays); "
+                                 f"got f([0, 1]) = {ends.tolist()}.")
+            tim = ("call", f, df)
+        else:
+            raise ValueError(f"Unknown `timing` {timing!r}; valid timings are: "
+                             f"{', '.join(TIMINGS)}, or a callable f(u) with f(0)=0, f(1)=1.")
+        # p = 1, corrected by a tiny linear term where phi could not join the
+        # samples exactly (rotations within 1e-4 rad of whole turns).
+        end = Q.multiply(Q.exp(-0.5 * phi), Q.multiply(Q.conjugate(A), Qc[1:]))
+        if np.max(np.abs(end - _IDENTITY)) > 1e-13:
+            p = np.stack([np.broadcast_to(_IDENTITY, (K, 4)), end - _IDENTITY], axis=1)
+        else:
+            p = np.broadcast_to(_IDENTITY, (K, 1, 4)).copy()
+        return _Form(self.t[:-1], T, A, phi, p, True, tim)
+
+    def _build_polynomial(self, Qc, phi, T, degree, window):
+        N = len(self.t)
+        w = self.w
+        rates = w is not None
+        if self.method == "hermite":
+            degree = 3
+        if degree is None:
+            degree = 7
+        if isinstance(degree, bool) or not isinstance(degree, (int, np.integer)) or degree < 1 or degree % 2 == 0:
+            raise ValueError(f"`degree` must be an odd positive integer (3, 7, 11, ... with rates; "
+                             f"1, 3, 5, ... without); got {degree!r}.")
+        if rates and degree < 3:
+            raise ValueError(f"`degree` must be at least 3 with rates (a Hermite fit over 2 samples); got {degree}.")
+        need = (degree + 1) // 2 if rates else degree + 1
+        m = need if window is None else window
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < need:
+            raise ValueError(f"`window` must be an integer >= {need} (degree {degree} "
+                             f"{'with' if rates else 'without'} rates); got {window!r}.")
+        if m > N:
+            raise ValueError(f"degree={degree} {'with' if rates else 'without'} rates and window={m} "
+                             f"need {m} samples; got {N} in `t`.")
+        mean = self.mean_rate
+        win = _windows(N, m)
+        u, r, dr = _residuals(self.t, Qc, w, phi, win, mean)
+        if rates and m == 2 and degree == 3:
+            p = _fit_hermite2(r, dr)
+        else:
+            p = _fit_general(u, r, dr, degree)
+        if mean:
+            return _Form(self.t[:-1], T, Qc[:-1], phi, p, self.normalize)
+        return _Form(self.t[:-1], T, None, np.zeros((N - 1, 3)), p, self.normalize)
+
+    # ---- evaluation
+    def _eval_interior(self, tq, idx):
+        M = tq.size
+        qo = np.empty((4, M))
+        wo = np.empty((3, M))
+        for s in range(0, M, _BLOCK):
+            e = min(M, s + _BLOCK)
+            self._form.evaluate(idx[s:e], tq[s:e], qo[:, s:e], wo[:, s:e])
+        return qo.T, wo.T
+
+    def __call__(self, t_query):
+        """Attitude and body rate at ``t_query``.
+
+        Parameters
+        ----------
+        t_query : array_like, shape (M,) or scalar
+            Times (s); inside ``[t[0], t[-1]]`` unless ``extrapolate=True``.
+
+        Returns
+        -------
+        q : ndarray, shape (M, 4)
+            Unit attitudes ``[x, y, z, w]``, sign-continuous in time.
+        w : ndarray, shape (M, 3)
+            Body rates (rad/s), the exact derivative of ``q``.
+        """
+        t = self.t
+        tq = as_query(t_query, t[0], t[-1], extrapolate=self.extrapolate, name="t_query")
+        shape = tq.shape
+        tq = tq.ravel()
+        idx = np.searchsorted(t, tq, side="right") - 1
+        np.clip(idx, 0, t.size - 2, out=idx)
+        inside = (tq >= t[0]) & (tq <= t[-1])
+        if inside.all():
+            qo, wo = self._eval_interior(tq, idx)
+        else:
+            qo = np.empty((tq.size, 4))
+            wo = np.empty((tq.size, 3))
+            if inside.any():
+                qo[inside], wo[inside] = self._eval_interior(tq[inside], idx[inside])
+            for side, sel in ((0, tq > t[-1]), (1, tq < t[0])):
+                if sel.any():
+                    qo[sel], wo[sel] = self._extrapolate(side, tq[sel])
+        return qo.reshape(shape + (4,)), wo.reshape(shape + (3,))
+
+    def _extrapolate(self, side, tq):
+        t0, q0, w0 = self._ends[side]
+        if self.inertia is not None:
+            return _dynamics_from(q0, w0, t0, tq, self)
+        return _coast(q0, w0, tq - t0)
+
+    def segment(self, i):
+        """Plain-float evaluator of interval ``i`` (``t[i] <= t <= t[i+1]``).
+
+        ``seg = itp.segment(i); q, w = seg(t)`` gives tuples of 4 and 3 Python
+        floats, with no numpy inside the call: the same mathematics as the
+        batch call, for callers that step one time at a time. ``i = N-1``
+        gives the extrapolation past the newest sample (see
+        :meth:`extrapolation_segment`). The segment does not check ``t``.
+        """
+        N = self.t.size
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i <= N - 1:
+            raise ValueError(f"`i` must be an interval index in [0, {N - 1}] ({N - 1} = past the "
+                             f"newest sample); got {i!r}.")
+        if i == N - 1:
+            return self.extrapolation_segment()
+        return self._form.segment(int(i))
+
+    def extrapolation_segment(self, side="after"):
+        """Plain-float evaluator past the newest sample (``side="after"``) or before the first.
+
+        Coasts at the end sample's rate, or integrates the rigid-body dynamics
+        when ``inertia`` was given.
+        """
+        if side not in ("after", "before"):
+            raise ValueError(f"`side` must be 'after' or 'before'; got {side!r}.")
+        t0, q0, w0 = self._ends[0 if side == "after" else 1]
+        if self.inertia is not None:
+            return _DynamicsSegment(float(t0), tuple(q0.tolist()), tuple(np.asarray(w0).tolist()), self)
+        return _CoastSegment(float(t0), tuple(q0.tolist()), tuple(np.asarray(w0).tolist()))
+
+
+# --------------------------------------------------------------------------
+# Dynamics (method "propagate" and dynamic extrapolation)
+
+class _Propagation:
+    """Placeholder until the dynamics module is wired in."""
+
+    def __init__(self, itp, Qc):
+        raise ValueError("method='propagate' is not available yet (needs attitude_fmu.dynamics).")
+
+
+def _dynamics_from(q0, w0, t0, tq, itp):
+    raise ValueError("extrapolation with `inertia` is not available yet (needs attitude_fmu.dynamics).")
+
+
+class _DynamicsSegment:
+    def __init__(self, *a):
+        raise ValueError("extrapolation with `inertia` is not available yet (needs attitude_fmu.dynamics).")
+
+
+def interpolate(t, q, t_query, w=None, method="hermite", **options):
+    """Attitude and body rate at ``t_query`` from samples: ``Interpolator(t, q, w, method, **options)(t_query)``.
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+        Sample times (s), strictly increasing.
+    q : array_like, shape (N, 4)
+        Sample attitudes ``[x, y, z, w]``, scalar last.
+    t_query : array_like, shape (M,)
+        Query times (s).
+    w : array_like, shape (N, 3), optional
+        Sample body rates (rad/s).
+    method : str
+        A name in :data:`METHODS`.
+    **options
+        Keywords of :class:`Interpolator`.
+
+    Returns
+    -------
+    q : ndarray, shape (M, 4)
+    w : ndarray, shape (M, 3)
+    """
+    return Interpolator(t, q, w, method, **options)(t_query)

@@ -1,0 +1,370 @@
+"""Interpolation against truth: analytic spins and a spin-plus-coning motion with an analytic rate."""
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from attitude_fmu import quaternion as Q
+from attitude_fmu.interpolation import METHODS, Interpolator, interpolate
+
+SAMPLE_ANGLE = 1e-15 * 4     # rad: samples reproduced (a few roundings of unit quaternions)
+SAMPLE_RATE = 1e-12          # rad/s: given rates reproduced by the rate-using methods
+SPIN_EXACT = 1e-14           # rad: slerp on a constant-rate spin
+MEAN_RATE_EXACT = 1e-9       # rad: mean_rate methods on a constant-rate spin, several turns per step
+SEGMENT_EXACT = 1e-15        # same mathematics in floats and in numpy (a few ulps)
+KINEMATIC = 1e-7             # rad/s: returned rate vs central difference of the attitude
+C1_JUMP = 1e-9               # rad/s: rate jump across a sample for the C1 methods
+
+
+# ---------------------------------------------------------------------------
+# Truths
+
+def coning(t, alpha=(0.0, 0.0, 0.35), beta=(0.0, 0.0, 1.1), tilt=0.4):
+    """q(t) = exp(t alpha/2) (x) c (x) exp(t beta/2): a spin beta about the body z axis
+    whose z axis cones about the reference axis alpha. Body rate, exactly:
+    w = R(q)^T alpha + beta.
+    """
+    t = np.asarray(t, dtype=float)
+    alpha = np.asarray(alpha, dtype=float)
+    beta = np.asarray(beta, dtype=float)
+    c = Q.from_axis_angle([1.0, 0.3, 0.0], tilt)
+    q = Q.multiply(Q.multiply(Q.exp(0.5 * t[..., None] * alpha), c), Q.exp(0.5 * t[..., None] * beta))
+    w = Q.rotate(Q.conjugate(q), np.broadcast_to(alpha, q.shape[:-1] + (3,))) + beta
+    return q, w
+
+
+def spin(t, w0=(0.3, -0.2, 0.5), q0=(0.1, 0.2, 0.3, 0.9)):
+    """Constant body rate w0 from q0 at t = 0."""
+    t = np.asarray(t, dtype=float)
+    w0 = np.asarray(w0, dtype=float)
+    q = Q.multiply(Q.normalize(q0), Q.exp(0.5 * t[:, None] * w0))
+    return q, np.broadcast_to(w0, (t.size, 3)).copy()
+
+
+# Every method and the options that make it one variant; "rates": whether w is passed.
+VARIANTS = [
+    ("linear", {}, False),
+    ("linear", {"normalize": False}, False),
+    ("slerp", {}, False),
+    ("slerp", {"timing": "smoothstep"}, False),
+    ("slerp", {"timing": "smootherstep"}, False),
+    ("slerp", {"timing": "rates"}, True),
+    ("slerp", {"timing": lambda u: u * u * (3.0 - 2.0 * u)}, False),
+    ("slerp", {"timing": (lambda u: u * u, lambda u: 2.0 * u)}, False),
+    ("hermite", {"mean_rate": False}, True),
+    ("hermite", {"mean_rate": True}, True),
+    ("polynomial", {"degree": 7, "mean_rate": False}, True),
+    ("polynomial", {"degree": 7, "mean_rate": True}, True),
+    ("polynomial", {"degree": 3}, False),
+    ("polynomial", {"degree": 5, "window": 9}, False),
+    ("polynomial", {"degree": 3, "window": 4}, True),
+    ("squad", {}, False),
+]
+def _label(v):
+    return "f" if callable(v) or isinstance(v, tuple) else v
+
+
+IDS = [method + "".join(f"-{k}={_label(v)}" for k, v in opts.items()) for method, opts, _ in VARIANTS]
+
+
+def make(method, opts, rates, t, q, w, **more):
+    return Interpolator(t, q, w if rates else None, method, **opts, **more)
+
+
+@pytest.fixture
+def samples():
+    t = np.concatenate([[0.0], np.cumsum(np.linspace(0.3, 0.6, 14))])   # uneven spacing
+    q, w = coning(t)
+    return t, q, w
+
+
+def test_registry_lists_every_method():
+    assert set(METHODS) == {"linear", "slerp", "hermite", "polynomial", "squad", "propagate"}
+
+
+# ---------------------------------------------------------------------------
+# Samples, exactness
+
+@pytest.mark.parametrize("method,opts,rates", VARIANTS, ids=IDS)
+def test_samples_reproduced(method, opts, rates, samples):
+    t, q, w = samples
+    itp = make(method, opts, rates, t, q, w)
+    qo, wo = itp(t)
+    if opts.get("window", 0) > 0 and method == "polynomial" and opts["window"] > (opts["degree"] + 1) // (2 if rates else 1):
+        pytest.skip("least squares does not pass through the samples (by design)")
+    if opts.get("normalize", True):
+        assert_allclose(np.linalg.norm(qo, axis=-1), 1.0, atol=4e-16)
+    assert np.max(Q.angle_between(qo, q)) < SAMPLE_ANGLE * (30 if method == "polynomial" else 1), \
+        "polynomial fits solve a small Vandermonde system: a few more roundings"
+    if rates and method in ("hermite", "polynomial"):
+        assert_allclose(wo, w, atol=SAMPLE_RATE)
+
+
+def test_slerp_exact_on_constant_spin():
+    for wT in (0.1, 1.0, 2.5, 3.1):                   # rad per step, all below pi
+        w0 = np.array([0.3, -0.2, 0.5])
+        w0 = w0 / np.linalg.norm(w0) * wT
+        t = np.arange(6.0)
+        q, w = spin(t, w0)
+        tq = np.linspace(0.0, 5.0, 501)
+        qt, wt = spin(tq, w0)
+        qo, wo = interpolate(t, q, tq, method="slerp")
+        assert np.max(Q.angle_between(qo, qt)) < SPIN_EXACT
+        assert_allclose(wo, wt, atol=SPIN_EXACT)
+
+
+@pytest.mark.parametrize("turns", [1.5, 2.5])
+@pytest.mark.parametrize("method,opts", [
+    ("hermite", {"mean_rate": True}), ("polynomial", {"degree": 7, "mean_rate": True}),
+    ("polynomial", {"degree": 11, "mean_rate": True}), ("slerp", {"timing": "rates"}),
+    ("slerp", {}), ("squad", {}),
+])
+def test_rate_methods_exact_beyond_pi(turns, method, opts):
+    """|w| T = 1.5 pi and 2.5 pi: the rates give the branch; scipy's Slerp takes the short way."""
+    w0 = np.array([0.3, -0.2, 0.5])
+    w0 = w0 / np.linalg.norm(w0) * turns * math.pi
+    t = np.arange(8.0)
+    q, w = spin(t, w0)
+    q = q * np.where(np.arange(8) % 3 == 1, -1.0, 1.0)[:, None]   # signs must not matter
+    tq = np.linspace(0.0, 7.0, 701)
+    qt, wt = spin(tq, w0)
+    itp = Interpolator(t, q, w, method, **opts)
+    qo, wo = itp(tq)
+    assert np.max(Q.angle_between(qo, qt)) < MEAN_RATE_EXACT
+    assert_allclose(wo, wt, atol=MEAN_RATE_EXACT)
+    assert itp.ambiguous.all()
+
+
+def test_scipy_takes_the_short_way_beyond_pi():
+    """The reference point of the test above: scipy is off by ~pi mid-interval."""
+    Rotation = pytest.importorskip("scipy.spatial.transform").Rotation
+    Slerp = pytest.importorskip("scipy.spatial.transform").Slerp
+    w0 = np.array([0.0, 0.0, 1.5 * math.pi])
+    t = np.arange(4.0)
+    q, _ = spin(t, w0)
+    tq = np.array([0.5, 1.5])
+    qs = Slerp(t, Rotation.from_quat(q))(tq).as_quat()
+    assert np.min(Q.angle_between(qs, spin(tq, w0)[0])) > 2.0
+
+
+# ---------------------------------------------------------------------------
+# Same mathematics in floats
+
+@pytest.mark.parametrize("method,opts,rates", VARIANTS, ids=IDS)
+def test_segment_matches_batch(method, opts, rates, samples):
+    t, q, w = samples
+    itp = make(method, opts, rates, t, q, w, extrapolate=True)
+    tq = np.linspace(t[0] - 0.5, t[-1] + 0.5, 307)
+    qo, wo = itp(tq)
+    N = t.size
+    for k, x in enumerate(tq):
+        if x > t[-1]:
+            seg = itp.segment(N - 1)
+        elif x < t[0]:
+            seg = itp.extrapolation_segment("before")
+        else:
+            seg = itp.segment(int(min(np.searchsorted(t, x, side="right") - 1, N - 2)))
+        qs, ws = seg(float(x))
+        assert all(type(v) is float for v in qs + ws)
+        assert_allclose(qs, qo[k], rtol=0, atol=SEGMENT_EXACT * 4)
+        assert_allclose(ws, wo[k], rtol=0, atol=SEGMENT_EXACT * 8 * max(1.0, np.abs(wo[k]).max()))
+
+
+# ---------------------------------------------------------------------------
+# Derivative and continuity
+
+@pytest.mark.parametrize("method,opts,rates", VARIANTS, ids=IDS)
+def test_rate_is_the_derivative(method, opts, rates, samples):
+    t, q, w = samples
+    itp = make(method, opts, rates, t, q, w)
+    mid = 0.5 * (t[:-1] + t[1:])
+    tq = np.concatenate([mid, t[:-1] + 0.1 * np.diff(t), t[1:] - 0.13 * np.diff(t)])
+    h = 1e-6
+    qa, wa = itp(tq)
+    qp, _ = itp(tq + h)
+    qm, _ = itp(tq - h)
+    qd = (qp - qm) / (2 * h)
+    n2 = np.einsum("ij,ij->i", qa, qa)[:, None]     # normalize=False: the rate of q/|q|
+    wd = Q.rate_from_derivative(qa, qd) / n2
+    assert_allclose(wd, wa, atol=KINEMATIC)
+
+
+# (least-squares windows are not continuous at all: each interval has its own fit)
+C1_VARIANTS = [v for v in VARIANTS
+               if v[0] in ("hermite", "squad") or (v[0] == "polynomial" and v[2] and "window" not in v[1])]
+C0_VARIANTS = [v for v in VARIANTS if v[0] in ("linear", "slerp") and "timing" not in v[1]]
+
+
+@pytest.mark.parametrize("method,opts,rates", C1_VARIANTS)
+def test_c1_at_samples(method, opts, rates, samples):
+    t, q, w = samples
+    itp = make(method, opts, rates, t, q, w)
+    for i in range(1, t.size - 1):
+        qa, wa = itp.segment(i - 1)(t[i])
+        qb, wb = itp.segment(i)(t[i])
+        assert np.max(np.abs(np.subtract(qa, qb))) < 1e-15 * 4
+        assert np.max(np.abs(np.subtract(wa, wb))) < C1_JUMP
+
+
+@pytest.mark.parametrize("method,opts,rates", C0_VARIANTS)
+def test_c0_only(method, opts, rates, samples):
+    """Attitude continuous, rate jumping (by the curvature of the motion) at samples."""
+    t, q, w = samples
+    itp = make(method, opts, rates, t, q, w)
+    jumps = []
+    for i in range(1, t.size - 1):
+        qa, wa = itp.segment(i - 1)(t[i])
+        qb, wb = itp.segment(i)(t[i])
+        assert np.max(np.abs(np.subtract(qa, qb))) < 1e-15 * 4
+        jumps.append(np.max(np.abs(np.subtract(wa, wb))))
+    assert min(jumps) > 1e-3
+
+
+# ---------------------------------------------------------------------------
+# Signs, ambiguity, raw form
+
+@pytest.mark.parametrize("method,opts,rates", VARIANTS, ids=IDS)
+def test_sign_flips_change_nothing(method, opts, rates, samples, rng):
+    t, q, w = samples
+    tq = np.linspace(t[0], t[-1], 200)
+    q0, w0 = make(method, opts, rates, t, q, w)(tq)
+    flips = rng.choice([-1.0, 1.0], size=t.size)
+    flips[0] = 1.0                     # the first sample's sign fixes the output's
+    q1, w1 = make(method, opts, rates, t, q * flips[:, None], w)(tq)
+    assert_allclose(q1, q0, atol=1e-15 * 8)
+    assert_allclose(w1, w0, atol=1e-12)
+    q2, w2 = make(method, opts, rates, t, -q, w)(tq)
+    assert_allclose(q2, -q0, atol=1e-15 * 8)
+
+
+def test_outputs_sign_continuous(samples):
+    t, q, w = samples
+    tq = np.linspace(t[0], t[-1], 2000)
+    for method, opts, rates in VARIANTS:
+        qo, _ = make(method, opts, rates, t, q, w)(tq)
+        # (least-squares fits jump a little at samples, never in sign)
+        assert np.min(np.einsum("ij,ij->i", qo[1:], qo[:-1])) > 0.9
+
+
+def test_linear_raw_form_is_the_design_formula(samples):
+    t, q, w = samples
+    itp = Interpolator(t, q, method="linear", normalize=False)
+    tq = t[3] + np.array([0.1, 0.5, 0.9]) * (t[4] - t[3])
+    u = (tq - t[3]) / (t[4] - t[3])
+    qc = itp.q
+    expected = qc[3] + u[:, None] * (qc[4] - qc[3])
+    assert_allclose(itp(tq)[0], expected, atol=1e-16 * 4)
+
+
+def test_ambiguous_flags():
+    t = np.arange(5.0)
+    w0 = np.array([0.0, 0.0, 1.0])
+    for wT in (0.5, 2.5, 3.0, 4.0):                 # rad per step
+        q, w = spin(t, w0 * wT)
+        # from positions: the short-way angle near pi (2.5 rad is not, 3 rad is; 4 rad looks like 2.28)
+        short = min(wT, 2 * math.pi - wT)
+        assert (Interpolator(t, q, method="slerp").ambiguous == (short > 0.9 * math.pi)).all()
+        # from rates: |w| T > pi as well
+        assert (Interpolator(t, q, w, method="hermite").ambiguous == (short > 0.9 * math.pi or wT > math.pi)).all()
+    assert Interpolator(t, spin(t, w0 * 0.5)[0], method="slerp").ambiguous.shape == (4,)
+
+
+# ---------------------------------------------------------------------------
+# Extrapolation
+
+@pytest.mark.parametrize("method,opts,rates", VARIANTS, ids=IDS)
+def test_extrapolation_coasts_at_end_rate(method, opts, rates, samples):
+    t, q, w = samples
+    itp = make(method, opts, rates, t, q, w, extrapolate=True)
+    _, w_end = itp(t[-1:])
+    _, w_beg = itp(t[:1])
+    if rates:
+        w_end, w_beg = w[-1:], w[:1]
+    q_end, q_beg = itp(t[-1:])[0], itp(t[:1])[0]     # the curve's ends (= samples unless least squares)
+    dt = np.array([0.3, 2.0])
+    qe, we = itp(t[-1] + dt)
+    expected = Q.multiply(q_end, Q.exp(0.5 * dt[:, None] * w_end))
+    assert np.max(Q.angle_between(qe, expected)) < 1e-14
+    assert_allclose(we, np.broadcast_to(w_end, (2, 3)), atol=1e-14)
+    qb, _ = itp(t[0] - dt)
+    expected = Q.multiply(q_beg, Q.exp(-0.5 * dt[:, None] * w_beg))
+    assert np.max(Q.angle_between(qb, expected)) < 1e-14
+    # continuous at the end sample
+    qa, _ = itp(np.array([t[-1], np.nextafter(t[-1], np.inf)]))
+    assert np.max(np.abs(qa[0] - qa[1])) < 1e-14
+
+
+def test_extrapolation_of_a_spin_is_exact():
+    w0 = np.array([0.2, 0.1, -0.4])
+    t = np.arange(4.0)
+    q, w = spin(t, w0)
+    tq = np.array([3.5, 5.0, 10.0, -2.0])
+    qo, wo = Interpolator(t, q, w, "hermite", extrapolate=True)(tq)
+    qt, wt = spin(tq, w0)
+    assert np.max(Q.angle_between(qo, qt)) < 1e-14
+    assert_allclose(wo, wt, atol=1e-15)
+
+
+def test_scalar_query_shape(samples):
+    t, q, w = samples
+    qo, wo = Interpolator(t, q, w)(t[2] + 0.1)
+    assert qo.shape == (4,) and wo.shape == (3,)
+
+
+# ---------------------------------------------------------------------------
+# Errors
+
+def test_errors(samples):
+    t, q, w = samples
+    N = t.size
+    cases = [
+        (dict(method="bogus"), "Unknown `method` 'bogus'; valid methods are: linear, slerp, hermite, polynomial"),
+        (dict(method="hermite", w=None), "method='hermite' needs the body rates `w`"),
+        (dict(method="slerp", timing="rates", w=None), "timing='rates' needs the body rates `w`"),
+        (dict(method="slerp", timing="fast"), "Unknown `timing` 'fast'; valid timings are: linear, smoothstep"),
+        (dict(method="slerp", timing=lambda u: u + 0.5), "f(0) = 0 and f(1) = 1"),
+        (dict(method="hermite", timing="smoothstep"), "`timing` applies to method='slerp' only"),
+        (dict(method="hermite", degree=7), "`degree` applies to method='polynomial' only"),
+        (dict(method="slerp", window=4), "`window` applies to method='polynomial' only"),
+        (dict(method="polynomial", degree=4), "`degree` must be an odd positive integer"),
+        (dict(method="polynomial", degree=1), "`degree` must be at least 3 with rates"),
+        (dict(method="polynomial", degree=7, window=3), "`window` must be an integer >= 4"),
+        (dict(method="polynomial", degree=31), f"need 16 samples; got {N} in `t`"),
+        (dict(method="propagate"), "method='propagate' needs `inertia`"),
+        (dict(method="hermite", torque=[0, 0, 1]), "`torque` needs `inertia`"),
+        (dict(q=q[:-1]), f"Expected `q` to have shape ({N}, 4), got ({N - 1}, 4)"),
+        (dict(q=q[:, :3]), "Expected `q` to have shape (..., 4), got"),
+        (dict(q=np.where(np.arange(N)[:, None] == 2, np.nan, q)), "`q` contains NaN or inf"),
+        (dict(q=np.where(np.arange(N)[:, None] == 2, 0.0, q)), "`q` contains a zero quaternion (at index (2,))"),
+        (dict(q=q * 1.01), "usually mean a wrong column order"),
+        (dict(w=w[:, :2]), f"Expected `w` to have shape ({N}, 3), got ({N}, 2)"),
+        (dict(w=np.where(np.arange(N)[:, None] == 1, np.inf, w)), "`w` contains NaN or inf"),
+        (dict(t=t[::-1]), "`t` must be strictly increasing; decreasing values"),
+        (dict(t=np.where(np.arange(N) == 3, t[2], t)), "`t` must be strictly increasing; duplicate values"),
+        (dict(t=t[:1], q=q[:1], w=w[:1]), "Expected at least 2 values in `t`, got 1"),
+        (dict(t=np.where(np.arange(N) == 3, np.nan, t)), "`t` contains NaN or inf"),
+    ]
+    for kw, message in cases:
+        args = dict(t=t, q=q, w=w, method="hermite")
+        args.update(kw)
+        with pytest.raises(ValueError) as exc:
+            Interpolator(args.pop("t"), args.pop("q"), args.pop("w"), args.pop("method"), **args)
+        assert message in str(exc.value), (kw, str(exc.value))
+    itp = Interpolator(t, q, w)
+    with pytest.raises(ValueError, match=r"`t_query` has .* outside the samples' span .* extrapolate=True"):
+        itp(t[-1] + 1.0)
+    with pytest.raises(ValueError, match=r"`t_query` has .* outside"):
+        itp(np.array([t[0] - 1e-9, t[1]]))
+    with pytest.raises(ValueError, match=r"`t_query` contains NaN"):
+        itp([np.nan])
+    with pytest.raises(ValueError, match=r"`i` must be an interval index in \[0, 14\]"):
+        itp.segment(N)
+
+
+def test_non_unit_quaternions_are_normalized(samples):
+    t, q, w = samples
+    a, _ = interpolate(t, q * 1.0005, t[:3] + 0.1, w)
+    b, _ = interpolate(t, q, t[:3] + 0.1, w)
+    assert_allclose(a, b, atol=1e-15 * 4)
