@@ -13,7 +13,9 @@ FMU variable names: inputs ``sample.q[1..4]``, ``sample.w[1..3]``,
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import subprocess
 import sys
 import time as _time
@@ -289,12 +291,20 @@ def simulate(fmu_path, *, table=None, inputs=None, method="hermite", stop, step,
                 last[0], last[1] = t, now
             return True
     try:
-        result = simulate_fmu(str(fmu_path), start_time=start, stop_time=stop,
-                              output_interval=step, start_values=start_values, input=inputs,
-                              output=["q[1]", "q[2]", "q[3]", "q[4]", "w[1]", "w[2]", "w[3]",
-                                      "ambiguous", "extrapolating", "samples"],
-                              step_finished=callback, fmi_type="CoSimulation")
+        # fmpy prints "Warning: missing input for variable ..." for every input the
+        # signal leaves unconnected; those are deliberate here (an unset sample.t
+        # means "no streamed samples"), so silence them and nothing else
+        sink = io.StringIO()
+        with contextlib.redirect_stdout(sink):
+            from fmpy.simulation import Input  # noqa: F401 - the warnings come from here
+            result = simulate_fmu(str(fmu_path), start_time=start, stop_time=stop,
+                                  output_interval=step, start_values=start_values,
+                                  input=inputs, output=list(OUTPUTS),
+                                  step_finished=callback, fmi_type="CoSimulation")
     finally:
+        for line in sink.getvalue().splitlines():
+            if not line.startswith("Warning: missing input for variable"):
+                print(line)
         if bar is not None:
             bar.close()
     return result
@@ -334,7 +344,8 @@ def write_crosscheck(dest, fmu_path=None) -> list[Path]:
     t = np.arange(0.0, stop + 0.15, 0.1)
     q, w = spin_coning(t)
     inputs = sample_inputs(t, q, w, ahead=1)
-    inputs = inputs[inputs["time"] >= 0.0]  # the Cross-Check input starts at StartTime
+    # keep the row before StartTime: with it, the switch from sample 0 (seen at
+    # initialization) to sample 1 (seen by the first step) is an event at t = 0
     inputs = inputs[inputs["time"] <= stop + 0.1]
     fin = dest / "Attitude_in.csv"
     _write_csv(inputs, fin)
