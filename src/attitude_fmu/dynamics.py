@@ -49,7 +49,7 @@ import numpy as np
 
 from . import quaternion as _quat
 from ._checks import as_array, as_inertia, as_times, as_vectors
-from ._scalar import qconj, qexp, qmul, rotate
+from ._scalar import qexp, qmul
 
 __all__ = [
     "METHODS",
@@ -262,36 +262,68 @@ def _axis_turn(r, M, p, inertia, dt):
 _IDENTITY = (0.0, 0.0, 0.0, 1.0)
 
 
+def _turn_increment(u, c, v):
+    """``R(r) v - v`` for the unit quaternion ``r = (u, c)``, without forming ``R(r) v``.
+
+    The rotation formula ``v + c t + u x t``, ``t = 2 u x v``, minus ``v``:
+    small for a small turn, and free of the rounding of ``|v|``-sized sums.
+    """
+    ux, uy, uz = u
+    vx, vy, vz = v
+    tx = 2.0 * (uy * vz - uz * vy)
+    ty = 2.0 * (uz * vx - ux * vz)
+    tz = 2.0 * (ux * vy - uy * vx)
+    return (c * tx + (uy * tz - uz * ty), c * ty + (uz * tx - ux * tz), c * tz + (ux * ty - uy * tx))
+
+
 def _step_splitting(t, q, w, h, tau, J, Jinv):
     # kick(h/2) . R1(h/2) R2(h/2) R3(h) R2(h/2) R1(h/2) . kick(h/2), with
-    # R_i the exact turn about principal axis i. Rounding is kept from
-    # accumulating into a drift of the inertial momentum H = R(q) M:
-    # - the five turns compose into one near-identity r (its rounding is
-    #   relative to the small turn), then q <- q (x) r and M <- R(r)^T M once,
-    #   so H is invariant up to one product's rounding per step;
-    # - the state is w but the flow acts on M = J w: w returns as
-    #   w + J^-1 (M_end - M_start). A round trip J^-1 (J w) would multiply M
-    #   by fl(J^-1) J = 1 + O(eps) every step, a secular drift (2e-12 in 1e5
-    #   steps for diag(1, 2, 3)); on the increment it averages out.
+    # R_i the exact turn about principal axis i and M = J w the body momentum.
+    #
+    # Rounding is kept from drifting the inertial momentum H = R(q) M:
+    # - the five turns compose into one near-identity turn r; q <- q (x) r and
+    #   M <- R(r)^T M are applied once, so H is invariant up to one product's
+    #   rounding per step;
+    # - only increments are formed: w <- w + J^-1 dM and q <- q + q (x) (r - 1),
+    #   with dM = R(r)^T M0 - M0 + kicks and r - 1 from the vector part of r.
+    #   A round trip J^-1 (J w) would multiply M by fl(J^-1) J = 1 + O(eps) at
+    #   every step (a drift of 2e-12 in 1e5 steps for diag(1, 2, 3)), and
+    #   sums of |M|-sized terms with a steady small torque round the same way
+    #   step after step (like t += h).
     f = callable(tau)
     (p1, i1), (p2, i2), (p3, i3) = _principal(J)
     M0 = _matvec(J, w)
     h2 = 0.5 * h
-    tk = tau(t, q, w) if f else tau
-    Mk = (M0[0] + h2 * tk[0], M0[1] + h2 * tk[1], M0[2] + h2 * tk[2])
+    ta = tau(t, q, w) if f else tau
+    Mk = (M0[0] + h2 * ta[0], M0[1] + h2 * ta[1], M0[2] + h2 * ta[2])  # sets the turn angles only
     r, M = _axis_turn(_IDENTITY, Mk, p1, i1, h2)
     r, M = _axis_turn(r, M, p2, i2, h2)
     r, M = _axis_turn(r, M, p3, i3, h)
     r, M = _axis_turn(r, M, p2, i2, h2)
     r, _ = _axis_turn(r, M, p1, i1, h2)
-    r = _renormalized(r)
-    q = _renormalized(qmul(q, r))  # a product of unit quaternions: removes rounding only
-    M = rotate(qconj(r), Mk)
+    ux, uy, uz, rw = r
+    if rw < 0.0:
+        ux, uy, uz, rw = -ux, -uy, -uz, -rw
+    s2 = ux * ux + uy * uy + uz * uz
+    if s2 < 0.5:  # a turn below 90 deg: r unit through its scalar part, r - 1 without cancellation
+        rw = math.sqrt(1.0 - s2)
+        d = -s2 / (1.0 + rw)
+    else:
+        n = math.sqrt(s2 + rw * rw)
+        ux, uy, uz, rw = ux / n, uy / n, uz / n, rw / n
+        d = rw - 1.0
+    dq = qmul(q, (ux, uy, uz, d))  # q (x) (r - 1)
+    q = _renormalized((q[0] + dq[0], q[1] + dq[1], q[2] + dq[2], q[3] + dq[3]))
+    # R(r)^T M - M0 for M = M0 + kick: the turn by r* = (-u, rw)
+    u = (-ux, -uy, -uz)
+    d0 = _turn_increment(u, rw, M0)
+    dk = _turn_increment(u, rw, ta)
+    dM = (d0[0] + h2 * (ta[0] + dk[0]), d0[1] + h2 * (ta[1] + dk[1]), d0[2] + h2 * (ta[2] + dk[2]))
     if f:
-        dw = _matvec(Jinv, (M[0] - M0[0], M[1] - M0[1], M[2] - M0[2]))
-        tk = tau(t + h, q, (w[0] + dw[0], w[1] + dw[1], w[2] + dw[2]))
-    M = (M[0] + h2 * tk[0], M[1] + h2 * tk[1], M[2] + h2 * tk[2])
-    dw = _matvec(Jinv, (M[0] - M0[0], M[1] - M0[1], M[2] - M0[2]))
+        dw = _matvec(Jinv, dM)
+        ta = tau(t + h, q, (w[0] + dw[0], w[1] + dw[1], w[2] + dw[2]))
+    dM = (dM[0] + h2 * ta[0], dM[1] + h2 * ta[1], dM[2] + h2 * ta[2])
+    dw = _matvec(Jinv, dM)
     return q, (w[0] + dw[0], w[1] + dw[1], w[2] + dw[2])
 
 
