@@ -12,13 +12,15 @@ Subcommands::
     attitude-fmu crosscheck [--dest DIR]            FMI Cross-Check style export
 
 Exit status: 0 on success, 1 on a bad input file or a failed check (with a
-one-line message, no traceback), 2 on bad usage (argparse's convention).
+one-line message, no traceback; set ``ATTITUDE_FMU_DEBUG=1`` to see it), 2 on
+bad usage (argparse's convention).
 Conventions of the tables: see :mod:`attitude_fmu.tables`.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -135,12 +137,15 @@ def cmd_interpolate(args) -> int:
     for k, tq in enumerate(_query_times(args, table)):
         if tq.size == 0:
             continue
-        q, w = itp(tq)
-        if args.times is not None:
-            segs = itp.segment_of(tq)
-            cols = {"segment": segs} if len(table.segments) > 1 else {}
+        cols = {}
+        if args.rate is not None:
+            # one output segment per input segment, each from its own samples only
+            q, w = itp.interpolators[k](tq)
         else:
-            cols = {}
+            # the segment serving each time (the later one at a shared boundary)
+            q, w = itp(tq)
+            if len(table.segments) > 1:
+                cols = {"segment": itp.segment_of(tq)}
         parts.append(AttitudeTable(tq, q, w, epoch=table.epoch, metadata=table.metadata,
                                    method=itp.methods[min(k, len(itp.methods) - 1)],
                                    degree=args.degree, columns=cols))
@@ -347,7 +352,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
-    except (CommandError, ValueError, OSError, KeyError, RuntimeError, ImportError) as exc:
+    except Exception as exc:  # a bad input file or a failed run: one line, no traceback
+        if os.environ.get("ATTITUDE_FMU_DEBUG"):
+            raise
         print(f"{PROG} {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return 1
 

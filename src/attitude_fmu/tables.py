@@ -1193,6 +1193,7 @@ def _times_file(path) -> np.ndarray:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
     values, lines = [], []
+    first = True
     with open(path, newline="", encoding="utf-8") as f:
         for lineno, raw in enumerate(f, start=1):
             s = raw.strip()
@@ -1202,9 +1203,11 @@ def _times_file(path) -> np.ndarray:
             try:
                 values.append(float(cell))
             except ValueError:
-                if not values:
-                    continue  # header
+                if first:
+                    first = False
+                    continue  # a header
                 raise ValueError(f"{path}, line {lineno}: expected a time in s, got {cell!r}.") from None
+            first = False
             lines.append(lineno)
     if not values:
         raise ValueError(f"{path}: no times found; expected one number per line.")
