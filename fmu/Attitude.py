@@ -315,7 +315,10 @@ class Attitude(Fmi2Slave):
 
     # ------------------------------------------------------------ stepping
     def _take_inputs(self, now):
-        """Check the inputs and offer a changed sample; False refuses the step."""
+        """Check the inputs and offer a changed sample; False refuses the step.
+
+        ``now`` is the communication time the next output is for (s).
+        """
         u = self._u
         s = 0.0
         for x in u:
@@ -353,7 +356,7 @@ class Attitude(Fmi2Slave):
             if self._stream is None:
                 self._error("do_step called before initialization; step refused.")
                 return False
-            if not self._take_inputs(current_time):
+            if not self._take_inputs(current_time + step_size):
                 return False
             u = self._u
             self._compute(current_time + step_size, (u[_TQ], u[_TQ + 1], u[_TQ + 2]))

@@ -363,7 +363,10 @@ class SampleStream:
         """Drop samples older than the window around the interval of ``now``."""
         keep_from = len(self._buf) - self.window
         if now is not None:
-            i = bisect_left(self._buf_t, now) - 1  # interval containing now (left at nodes)
+            if self.method == "propagate":  # the newest sample at or before now
+                i = bisect_left(self._buf_t, now + TIME_TOLERANCE * max(1.0, abs(now))) - 1
+            else:  # the interval containing now (the left one at a sample time)
+                i = bisect_left(self._buf_t, now) - 1
             if self.method == "propagate":
                 lead = 0
             elif self.method == "squad":

@@ -1,0 +1,229 @@
+"""SampleStream: the FMU's sample buffer and output-at-time logic, without the FMU.
+
+Truths: the analytic spin-plus-coning motion (exact rate), constant-rate
+coasting in closed form, and theta = tau t^2 / (2 I) for a constant torque
+about a principal axis from rest.
+"""
+
+from __future__ import annotations
+
+import math
+import pickle
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from attitude_fmu import _scalar as S
+from attitude_fmu.fmu_tools import spin_coning
+from attitude_fmu.stream import METHODS, SampleStream, window_size
+from fmu_helpers import att_angle
+
+PERIOD = 0.1            # s
+ULP_JITTER = 4.4e-16    # s, what fmpy's input interpolation does to a held 2.3
+EXACT = 4e-16           # dimensionless / rad/s, a few ulps
+HERMITE_ACCURACY = 3e-7  # rad, cubic Hermite at 10 Hz on this motion (see test_fmu.py)
+INTERP = [m for m in METHODS if m != "propagate"]
+
+
+def coning(n):
+    t = PERIOD * np.arange(n)
+    q, w = spin_coning(t)
+    return t, q, w
+
+
+def stream_lookahead(method, t, q, w, step=0.01, **kw):
+    """Feed samples one ahead of the output time, as a look-ahead producer does."""
+    s = SampleStream(method, **kw)
+    out = []
+    s.add(t[0], q[0], w[0], now=t[0])
+    k = 1
+    times = np.arange(0.0, t[-2] + 1e-9, step)
+    for tt in times:
+        while k < len(t) and t[k - 1] <= tt + 1e-12:
+            s.add(t[k], q[k], w[k], now=tt)
+            k += 1
+        out.append(s.output(tt) + (s.samples,))
+    return times, out
+
+
+# ---------------------------------------------------------------- sample intake
+def test_ulp_jitter_of_a_held_time_tag_is_the_same_sample():
+    s = SampleStream("hermite")
+    assert s.add(2.3, (0, 0, 0, 1), (0, 0, 0.1))[0] == "new"
+    for jitter in (ULP_JITTER, -ULP_JITTER, 2 * ULP_JITTER):
+        assert s.add(2.3 + jitter, (0, 0, 0, 1), (0, 0, 0.1)) == ("same", None)
+    assert s.samples == 1
+    assert s.add(2.3 + 1e-6, (0, 0, 0, 1), (0, 0, 0.1))[0] == "new"
+    assert s.samples == 2
+
+
+def test_time_going_backwards_is_rejected_with_a_message_and_changes_nothing():
+    s = SampleStream("slerp")
+    s.add(1.0, (0, 0, 0, 1))
+    s.add(1.1, (0, 0, math.sin(0.05), math.cos(0.05)))
+    before = s.get_state()
+    status, msg = s.add(0.5, (0, 0, 0, 1))
+    assert status == "old"
+    assert "sample.t = 0.5" in msg and "1.1" in msg
+    assert s.get_state() == before
+
+
+@pytest.mark.parametrize("q, w, t, name", [
+    ((0, float("nan"), 0, 1), (0, 0, 0), 1.0, "sample.q[2] = nan"),
+    ((0, 0, 0, 1), (0, 0, float("inf")), 1.0, "sample.w[3] = inf"),
+    ((0, 0, 0, 1), (0, 0, 0), float("nan"), "sample.t = nan"),
+    ((0, 0, 0, 0), (0, 0, 0), 1.0, "zero quaternion"),
+])
+def test_bad_samples_raise_naming_the_component_and_keep_what_is_held(q, w, t, name):
+    s = SampleStream("hermite")
+    s.add(0.5, (0, 0, 0, 1))
+    before = s.get_state()
+    with pytest.raises(ValueError, match=name.replace("[", r"\[").replace("]", r"\]")):
+        s.add(t, q, w)
+    assert s.get_state() == before
+
+
+def test_non_unit_quaternion_is_normalized_with_a_warning():
+    s = SampleStream("linear")
+    status, msg = s.add(0.0, (0.0, 0.0, 0.0, 2.0))
+    assert status == "new" and "normalized" in msg and "norm 2.0" in msg
+    q, _, _, _ = s.output(0.0)
+    assert q == (0.0, 0.0, 0.0, 1.0)
+    assert s.add(0.1, (0.0, 0.0, 1e-12, 1.0))[1] is None  # within the unit tolerance: silent
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"method": "cubic"}, "Unknown `method` 'cubic'; valid names: linear, slerp, hermite, "
+                          "polynomial, squad, propagate"),
+    ({"method": "slerp", "timing": "fast"}, "Unknown `timing` 'fast'; valid names: linear, "
+                                            "smoothstep, smootherstep, rates"),
+    ({"method": "polynomial", "degree": 4}, "`degree` must be an odd integer"),
+    ({"delay": -1.0}, "`delay` must be finite and >= 0"),
+    ({"inertia": [[1, 0, 0], [0, -1, 0], [0, 0, 1]]}, "inertia"),
+    ({"q0": (0, 0, 0, 0)}, "`q0`"),
+    ({"w0": (0, float("nan"), 0)}, "`w0`"),
+])
+def test_bad_parameters_raise_with_the_name(kwargs, match):
+    method = kwargs.pop("method", "hermite")
+    with pytest.raises(ValueError, match=match.replace("(", r"\(").replace(")", r"\)")
+                       .replace("[", r"\[")):
+        SampleStream(method, **kwargs)
+
+
+def test_window_sizes():
+    assert [window_size(m) for m in ("linear", "slerp", "hermite", "squad", "propagate")] \
+        == [2, 2, 2, 4, 1]
+    assert window_size("polynomial", 7) == 4
+
+
+# ---------------------------------------------------------------- outputs
+def test_lookahead_hermite_matches_truth_and_memory_stays_flat():
+    t, q, w = coning(60)
+    times, out = stream_lookahead("hermite", t, q, w)
+    qo = np.array([o[0] for o in out])
+    wo = np.array([o[1] for o in out])
+    qt, wt = spin_coning(times)
+    assert att_angle(qo, qt).max() < HERMITE_ACCURACY
+    assert not any(o[2] for o in out[1:])
+    assert max(o[4] for o in out) <= window_size("hermite") + 1
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_memory_is_flat_over_a_long_stream(method):
+    n = 400
+    t = 0.01 * np.arange(n)
+    q = np.zeros((n, 4))
+    q[:, 2] = np.sin(0.5 * 0.3 * t)    # 0.3 rad/s about z
+    q[:, 3] = np.cos(0.5 * 0.3 * t)
+    w = np.tile([0.0, 0.0, 0.3], (n, 1))
+    s = SampleStream(method, inertia=None)
+    held = []
+    for k in range(n):
+        s.add(t[k], q[k], w[k], now=t[k - 1] if k else 0.0)
+        s.output(t[k - 1] + 0.005 if k else 0.0)
+        held.append(s.samples)
+    assert max(held) <= window_size(method) + 1
+
+
+def test_past_the_newest_sample_the_output_coasts_and_says_so():
+    s = SampleStream("hermite")
+    w = (0.1, -0.2, 0.3)
+    s.add(0.0, (0, 0, 0, 1), w)
+    s.add(0.1, S.coast((0, 0, 0, 1), w, 0.1), w)
+    q, wo, extrap, amb = s.output(0.25)
+    assert extrap and not amb
+    assert att_angle(np.array(q), np.array(S.coast((0, 0, 0, 1), w, 0.25))) < 1e-15
+    assert_allclose(wo, w, atol=1e-15)
+
+
+def test_delay_gives_the_output_of_the_earlier_time():
+    t, q, w = coning(30)
+    now = SampleStream("hermite")
+    late = SampleStream("hermite", delay=0.25)
+    for k in range(len(t)):
+        now.add(t[k], q[k], w[k])
+        late.add(t[k], q[k], w[k])
+    for tt in np.arange(0.3, 2.5, 0.037):
+        a = now.output(tt - 0.25)
+        b = late.output(tt)
+        assert_allclose(b[0], a[0], atol=EXACT)
+        assert_allclose(b[1], a[1], atol=EXACT)
+        assert b[2] == a[2]
+
+
+def test_before_any_sample_the_plant_runs_from_q0_w0():
+    w0 = (0.0, 0.0, 0.5)
+    s = SampleStream("hermite", q0=(0, 0, 0, 2.0), w0=w0, start_time=1.0)
+    q, w, extrap, _ = s.output(3.0)
+    assert extrap
+    assert_allclose(q, S.coast((0, 0, 0, 1), w0, 2.0), atol=EXACT)
+
+
+def test_propagate_with_constant_torque_matches_closed_form():
+    tau, I = 0.3, 2.0
+    s = SampleStream("propagate", inertia=[3.0, I, 1.5])
+    for tt in np.arange(0.01, 1.0 + 1e-9, 0.01):
+        q, w, extrap, _ = s.output(tt, (0.0, tau, 0.0))
+    theta = tau * tt ** 2 / (2 * I)
+    assert extrap
+    assert att_angle(np.array(q), np.array([0, math.sin(theta / 2), 0, math.cos(theta / 2)])) < 1e-12
+    assert_allclose(w, (0.0, tau * tt / I, 0.0), atol=1e-12)
+
+
+def test_a_table_precedes_the_stream_and_older_samples_are_rejected():
+    t, q, w = coning(12)
+
+    class Table:
+        pass
+    tab = Table()
+    tab.t, tab.q, tab.w = t[:8], q[:8], w[:8]
+    s = SampleStream("hermite", table=tab)
+    assert s.samples == 8
+    assert s.add(t[5], q[5], w[5])[0] == "old"
+    for k in range(8, 12):   # output still at the table's end: its last interval is kept
+        assert s.add(t[k], q[k], w[k], now=t[7])[0] == "new"
+    for tt in (0.05, 0.73, 0.95, 1.05):
+        qo, _, extrap, _ = s.output(tt)
+        assert not extrap
+        assert att_angle(np.array(qo), spin_coning([tt])[0][0]) < HERMITE_ACCURACY
+
+
+def test_state_round_trip_continues_bit_identically():
+    t, q, w = coning(20)
+    s = SampleStream("slerp", delay=0.05)
+    for k in range(8):
+        s.add(t[k], q[k], w[k])
+        s.output(t[k] + 0.03, (0.0, 0.0, 0.0))
+    blob = pickle.dumps(s.get_state())
+
+    def continue_(stream):
+        out = []
+        for k in range(8, 20):
+            stream.add(t[k], q[k], w[k], now=t[k] - 0.05)
+            out.append(stream.output(t[k] + 0.01, (0.0, 0.0, 0.0)))
+        return out
+    first = continue_(s)
+    fresh = SampleStream("slerp", delay=0.05)
+    fresh.set_state(pickle.loads(blob))
+    assert continue_(fresh) == first
