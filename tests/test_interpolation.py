@@ -150,6 +150,47 @@ def test_scipy_takes_the_short_way_beyond_pi():
 
 
 # ---------------------------------------------------------------------------
+# Convergence orders on the coning truth
+
+ORDERS = [
+    ("linear", {}, False, 2.0),
+    ("slerp", {}, False, 2.0),
+    ("squad", {}, False, 3.0),        # interior; 2 in the end intervals (one-sided tangents)
+    ("hermite", {}, True, 4.0),
+    ("hermite", {"mean_rate": True}, True, 4.0),
+    ("polynomial", {"degree": 7}, True, 8.0),
+    ("polynomial", {"degree": 7, "mean_rate": True}, True, 8.0),
+    ("polynomial", {"degree": 11}, True, 12.0),
+    ("polynomial", {"degree": 3}, False, 4.0),
+    ("polynomial", {"degree": 7}, False, 8.0),
+]
+ORDER_SLACK = 0.3          # measured orders are within this of the nominal one
+
+
+@pytest.mark.parametrize("method,opts,rates,order", ORDERS,
+                         ids=[m + "".join(f"-{k}={v}" for k, v in o.items()) + f"-rates={r}"
+                              for m, o, r, _ in ORDERS])
+def test_convergence_order(method, opts, rates, order):
+    """Max attitude error over the intervals that have a full window, as T halves.
+
+    (Near the ends the window is cut like SPICE's, and the degree with it.)
+    """
+    Ts = [0.8, 0.4, 0.2] if order <= 8 else [1.6, 0.8, 0.4]
+    errors = []
+    for T in Ts:
+        t = np.arange(0.0, 16.0 + 1e-9, T)
+        q, w = coning(t)
+        itp = Interpolator(t, q, w if rates else None, method, **opts)
+        deg = opts.get("degree", 3 if method == "hermite" else 1)
+        half = (deg + 1) // 2 if rates else (deg + 1)
+        margin = max(1, half // 2) * T
+        tq = np.linspace(t[0] + margin, t[-1] - margin, 3001)
+        errors.append(np.max(Q.angle_between(itp(tq)[0], coning(tq)[0])))
+    measured = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all(np.abs(measured - order) < ORDER_SLACK * order / 2), (measured, errors)
+
+
+# ---------------------------------------------------------------------------
 # Same mathematics in floats
 
 @pytest.mark.parametrize("method,opts,rates", VARIANTS, ids=IDS)
@@ -331,7 +372,7 @@ def test_errors(samples):
         (dict(method="polynomial", degree=4), "`degree` must be an odd positive integer"),
         (dict(method="polynomial", degree=1), "`degree` must be at least 3 with rates"),
         (dict(method="polynomial", degree=7, window=3), "`window` must be an integer >= 4"),
-        (dict(method="polynomial", degree=31), f"need 16 samples; got {N} in `t`"),
+        (dict(method="hermite", mean_rate="yes"), "`mean_rate` must be True, False or 'auto'; got 'yes'"),
         (dict(method="propagate"), "method='propagate' needs `inertia`"),
         (dict(method="hermite", torque=[0, 0, 1]), "`torque` needs `inertia`"),
         (dict(q=q[:-1]), f"Expected `q` to have shape ({N}, 4), got ({N - 1}, 4)"),

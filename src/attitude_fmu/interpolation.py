@@ -46,11 +46,19 @@ from . import _scalar as S
 from . import quaternion as Q
 from ._checks import as_array, as_query, as_times, as_vectors
 
-__all__ = ["METHODS", "TIMINGS", "MEAN_RATE", "AMBIGUOUS_ANGLE", "Interpolator", "interpolate"]
+__all__ = ["METHODS", "TIMINGS", "MEAN_RATE", "MEAN_RATE_AUTO_ANGLE", "AMBIGUOUS_ANGLE", "Interpolator", "interpolate"]
 
-#: Default of ``mean_rate`` for the rate-using methods (hermite, polynomial).
-#: See docs/interpolation.md for the measurements behind it.
-MEAN_RATE = False
+#: Default of ``mean_rate`` for the rate-using methods (hermite, polynomial):
+#: ``"auto"`` removes the mean rotation only on intervals that turn by more
+#: than :data:`MEAN_RATE_AUTO_ANGLE`, and keeps the design's verbatim
+#: polynomial (SPICE's) elsewhere, where it was measured more accurate on
+#: coning motion. See docs/interpolation.md for the measurements.
+MEAN_RATE = "auto"
+
+#: ``mean_rate="auto"`` switches to the mean-rotation form above this
+#: rotation per interval (rad): a polynomial in the components can no longer
+#: follow more than a full turn between two samples.
+MEAN_RATE_AUTO_ANGLE = 2.0 * math.pi
 
 #: From positions alone an interval is flagged ambiguous when its short-way
 #: angle exceeds this (rad): a modest rate error then makes the other way
@@ -138,16 +146,17 @@ def _poly_d(c, u):
 # --------------------------------------------------------------------------
 # Branches: the sign chain and the rotation of each interval
 
-def _nearest_branch(d, pred, keep_sign=False):
+def _nearest_branch(d, pred, sign=None):
     """Rotation vector ``phi`` with ``exp(phi/2) = +-d`` nearest to ``pred`` (rad).
 
     ``d`` (K, 4) unit relative attitudes, ``pred`` (K, 3) predicted rotation
     vectors. The candidates are ``(2 theta + 2 pi k) e`` for the axis ``e`` and
-    half-angle ``theta`` of ``d``; ``flip`` is True where ``exp(phi/2) = -d``.
+    half-angle ``theta`` of ``d``, with ``exp(phi/2) = (-1)^k d``. ``sign``
+    (K,) of +-1, when given, fixes ``(-1)^k`` (candidates 4 pi apart).
+    Returns ``phi`` and ``flip`` (True where ``exp(phi/2) = -d``).
     Where ``d`` is within 1e-4 of +-1 its axis is rounding noise: the axis is
     then taken from ``pred``, the turns from ``|pred|``, and the small rest of
     ``d`` added (``exp(phi/2)`` is then ``+-d`` to within ~1e-4 |k|).
-    With ``keep_sign`` only ``exp(phi/2) = +d`` qualifies (turns of 4 pi).
     """
     v = d[:, :3]
     s = np.sqrt(np.einsum("ij,ij->i", v, v))
@@ -158,23 +167,28 @@ def _nearest_branch(d, pred, keep_sign=False):
     good = s > _AXIS_MIN
     e = np.where(good[:, None], v / np.where(good, s, 1.0)[:, None], ep)
     theta = np.arctan2(s, c)                       # [0, pi]
-    a = np.einsum("ij,ij->i", pred, e)
-    per = 2.0 if keep_sign else 1.0
-    k = per * np.round((a - 2.0 * theta) / (per * 2.0 * math.pi))
+    x = (np.einsum("ij,ij->i", pred, e) - 2.0 * theta) / (2.0 * math.pi)
+    k = _round_parity(x, None if sign is None else sign < 0.0)
     phi = ((2.0 * theta + 2.0 * math.pi * k)[:, None]) * e
     flip = (k % 2) != 0
     if not np.all(good):
         bad = ~good
         sig = np.where(c[bad] < 0.0, -1.0, 1.0)
         psi = 2.0 * Q.log(d[bad] * sig[:, None])
-        x = pn[bad] / (2.0 * math.pi)
-        m = np.round(x)
-        if keep_sign:   # the parity of m must give back the sign of d
-            wrong = np.where(m % 2 != 0, -1.0, 1.0) != sig
-            m = np.where(wrong, np.where(x > m, m + 1.0, m - 1.0), m)
+        # exp(phi/2) = (-1)^m sig d: m odd where the wanted sign differs from sig
+        odd = None if sign is None else (sign[bad] * sig) < 0.0
+        m = _round_parity(pn[bad] / (2.0 * math.pi), odd)
         phi[bad] = (2.0 * math.pi * m)[:, None] * ep[bad] + psi
         flip[bad] = (sig * np.where(m % 2 != 0, -1.0, 1.0)) < 0.0
     return phi, flip
+
+
+def _round_parity(x, odd):
+    """Nearest integer to ``x``, or nearest odd (``odd`` True) / even (False) integer."""
+    if odd is None:
+        return np.round(x)
+    o = odd.astype(float)
+    return 2.0 * np.round((x - o) / 2.0) + o
 
 
 def _branches(q, w, t):
@@ -205,7 +219,12 @@ def _branches(q, w, t):
     else:
         wn = np.sqrt(np.einsum("ij,ij->i", w, w))
         ambiguous |= np.maximum(wn[:-1], wn[1:]) * T > math.pi
-        phi, flip = _nearest_branch(d, 0.5 * T[:, None] * (w[:-1] + w[1:]))
+        # the sign of q_{i+1}: where the attitudes coasted half a step from
+        # both ends meet; the turns: from the mean of the end rates
+        m1 = Q.multiply(q[:-1], Q.exp(0.25 * T[:, None] * w[:-1]))
+        m2 = Q.multiply(q[1:], Q.exp(-0.25 * T[:, None] * w[1:]))
+        sign = np.where(np.einsum("ij,ij->i", m1, m2) < 0.0, -1.0, 1.0)
+        phi, flip = _nearest_branch(d, 0.5 * T[:, None] * (w[:-1] + w[1:]), sign)
     signs = np.concatenate([[1.0], np.cumprod(np.where(flip, -1.0, 1.0))])
     return q * signs[:, None], phi, ambiguous
 
@@ -365,34 +384,44 @@ class _PolySegment:
 # Fits of p
 
 def _windows(N, m):
-    """Sample indices (N-1, m) of the window of each interval, centred like SPICE CK type 5."""
-    i = np.arange(N - 1)
-    start = np.clip(i + 1 - m // 2, 0, N - m)
-    return start[:, None] + np.arange(m)[None, :]
+    """Window of each interval, centred and truncated at the ends like SPICE CK type 5.
 
+    Interval i takes up to ``m // 2`` samples at or before ``t_i`` and up to
+    ``m - m // 2`` after it; near the ends the window is cut (not shifted),
+    so the interval stays central and the degree drops there.
 
-def _residuals(t, Qc, w, phi, win, mean_rate):
-    """Nodes u (K, m), values r (K, m, 4) and u-derivatives dr (K, m, 4) of the fitted function.
-
-    ``r_j = exp(-u_j phi/2) (x) A* (x) q_j`` with ``A = q_i`` (``mean_rate``),
-    or ``r_j = q_j`` (``A = 1``, ``phi = 0``), and
-    ``dr/du = 1/2 (r (x) [T w, 0] - [phi, 0] (x) r)``.
+    Returns
+    -------
+    list of (intervals (K_g,), windows (K_g, m_g)) grouped by window size.
     """
-    K = len(t) - 1
-    T = np.diff(t)
-    u = (t[win] - t[:-1, None]) / T[:, None]
-    qj = Qc[win]
-    if mean_rate:
-        E = Q.exp(-0.5 * u[..., None] * phi[:, None, :])
-        r = Q.multiply(E, Q.multiply(Q.conjugate(Qc[:-1])[:, None, :], qj))
-    else:
-        r = qj
+    i = np.arange(N - 1)
+    lo = np.maximum(0, i + 1 - m // 2)
+    hi = np.minimum(N - 1, i + m - m // 2)
+    size = hi - lo + 1
+    groups = []
+    for mg in np.unique(size):
+        sel = np.nonzero(size == mg)[0]
+        groups.append((sel, lo[sel, None] + np.arange(mg)[None, :]))
+    return groups
+
+
+def _residuals(t, Qc, w, A, phi, iv, win):
+    """Nodes u (K, m), values r (K, m, 4) and u-derivatives dr (K, m, 4) to fit on intervals ``iv``.
+
+    ``r_j = exp(-u_j phi/2) (x) A* (x) q_j`` and
+    ``dr/du = 1/2 (r (x) [T w_j, 0] - [phi, 0] (x) r)``; with ``A = 1`` and
+    ``phi = 0`` (the design's verbatim form) simply ``r_j = q_j``,
+    ``dr/du = T q_j'``.
+    """
+    T = t[iv + 1] - t[iv]
+    u = (t[win] - t[iv, None]) / T[:, None]
+    ph = phi[iv]
+    E = Q.exp(-0.5 * u[..., None] * ph[:, None, :])
+    r = Q.multiply(E, Q.multiply(Q.conjugate(A[iv])[:, None, :], Qc[win]))
     dr = None
     if w is not None:
-        dr = 0.5 * Q.multiply(r, _pure(T[:, None, None] * w[win]))
-        if mean_rate:
-            dr -= 0.5 * Q.multiply(_pure(phi)[:, None, :], r)
-    del K
+        dr = 0.5 * (Q.multiply(r, _pure(T[:, None, None] * w[win]))
+                    - Q.multiply(_pure(ph)[:, None, :], r))
     return u, r, dr
 
 
@@ -448,7 +477,7 @@ class _Squad:
         a = Q.multiply(Qc[:-1], Q.exp(L0))
         b = Q.multiply(Qc[1:], Q.exp(L1))
         # psi: rotation a -> b on the branch nearest phi (b* a differs from phi by little)
-        psi, _ = _nearest_branch(Q.multiply(Q.conjugate(a), b), phi, keep_sign=True)
+        psi, _ = _nearest_branch(Q.multiply(Q.conjugate(a), b), phi, np.ones(N - 1))
         self.t0 = t[:-1]
         self.T = T
         self.A = Qc[:-1].T.copy()
@@ -661,13 +690,18 @@ class Interpolator:
         Polynomial degree (``polynomial`` only; default 7).
     window : int, optional
         Samples per fit (``polynomial`` only); more than the degree needs
-        gives a least-squares fit.
-    mean_rate : bool
-        ``hermite``/``polynomial``: fit the polynomial to what remains after
-        removing the constant rotation joining ``q_i`` to ``q_{i+1}`` on the
-        branch the rates predict (exact for constant-rate spin at any number
-        of turns per step). ``False`` is the design's formula verbatim (and
-        SPICE's). Default :data:`MEAN_RATE`.
+        gives a least-squares fit. Near the ends (and with fewer samples than
+        the window) the window is cut like SPICE's, and the degree drops to
+        what the remaining samples fix.
+    mean_rate : bool or "auto"
+        ``hermite``/``polynomial``: ``True`` fits the polynomial to what
+        remains after removing the constant rotation joining ``q_i`` to
+        ``q_{i+1}`` on the branch the rates predict (exact for a constant-rate
+        spin at any number of turns per step); ``False`` is the design's
+        formula verbatim (and SPICE's); ``"auto"`` (default, :data:`MEAN_RATE`)
+        removes it only on intervals turning more than
+        :data:`MEAN_RATE_AUTO_ANGLE`. The switch is per interval and keeps C1:
+        both forms match the samples' attitude and rate.
     normalize : bool
         Normalize the polynomial methods' output (default). ``False`` returns
         the raw polynomial (the design's form); the rate is still that of the
@@ -725,7 +759,9 @@ class Interpolator:
         self.t = t
         self.w = w
         self.extrapolate = bool(extrapolate)
-        self.mean_rate = bool(mean_rate)
+        if not (mean_rate == "auto" or isinstance(mean_rate, (bool, np.bool_))):
+            raise ValueError(f"`mean_rate` must be True, False or 'auto'; got {mean_rate!r}.")
+        self.mean_rate = mean_rate if mean_rate == "auto" else bool(mean_rate)
         self.normalize = bool(normalize)
         self.inertia = None
         self.torque = None
@@ -833,19 +869,23 @@ class Interpolator:
         if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < need:
             raise ValueError(f"`window` must be an integer >= {need} (degree {degree} "
                              f"{'with' if rates else 'without'} rates); got {window!r}.")
-        if m > N:
-            raise ValueError(f"degree={degree} {'with' if rates else 'without'} rates and window={m} "
-                             f"need {m} samples; got {N} in `t`.")
-        mean = self.mean_rate
-        win = _windows(N, m)
-        u, r, dr = _residuals(self.t, Qc, w, phi, win, mean)
-        if rates and m == 2 and degree == 3:
-            p = _fit_hermite2(r, dr)
+        # which intervals remove the mean rotation
+        if self.mean_rate == "auto":
+            mean = np.sqrt(np.einsum("ij,ij->i", phi, phi)) > MEAN_RATE_AUTO_ANGLE
         else:
-            p = _fit_general(u, r, dr, degree)
-        if mean:
-            return _Form(self.t[:-1], T, Qc[:-1], phi, p, self.normalize)
-        return _Form(self.t[:-1], T, None, np.zeros((N - 1, 3)), p, self.normalize)
+            mean = np.full(N - 1, bool(self.mean_rate))
+        A = np.where(mean[:, None], Qc[:-1], _IDENTITY)
+        phi = np.where(mean[:, None], phi, 0.0)
+        p = np.zeros((N - 1, degree + 1, 4))
+        for iv, win in _windows(N, int(m)):
+            mg = win.shape[1]
+            dg = min(degree, 2 * mg - 1 if rates else mg - 1)
+            u, r, dr = _residuals(self.t, Qc, w, A, phi, iv, win)
+            if rates and mg == 2 and dg == 3:
+                p[iv, :4] = _fit_hermite2(r, dr)
+            else:
+                p[iv, :dg + 1] = _fit_general(u, r, dr, dg)
+        return _Form(self.t[:-1], T, A, phi, p, self.normalize)
 
     # ---- evaluation
     def _eval_interior(self, tq, idx):
