@@ -434,3 +434,21 @@ def test_crosscheck_export(fmu, tmp_path):
     assert att_angle(qr, qt).max() < ACCURACY["hermite"][0]
     header = (cc / "Attitude_in.csv").read_text().splitlines()[0].split(",")
     assert header[0] == "time" and "sample.t" in header
+
+
+# ---------------------------------------------------------------- examples
+@pytest.mark.parametrize("script, produced", [("demo.py", ["demo.csv", "demo.png"]),
+                                              ("fmpy_recorded.py", ["recorded.csv"])])
+def test_examples_run(fmu, tmp_path, script, produced):
+    from fmu_helpers import HERE
+    path = HERE.parent / "examples" / script
+    out = ["--out", str(tmp_path)] if script == "demo.py" else ["--out",
+                                                                 str(tmp_path / "recorded.csv")]
+    proc = run_script(f"""
+        import runpy, sys
+        sys.argv = [{str(path)!r}, "--fmu", {str(fmu)!r}] + {out!r}
+        runpy.run_path({str(path)!r}, run_name="__main__")
+    """)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for name in produced:
+        assert (tmp_path / name).stat().st_size > 1000
