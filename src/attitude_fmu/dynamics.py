@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Callable
 
 import numpy as np
 
@@ -582,9 +581,13 @@ def _propagate_dopri5(q, w, t, torque, hmax, rtol, atol, J, Jinv, stats):
             nrhs += 6
             e = tuple(hh * sum(_DP_E[j] * K[j][i] for j in range(7)) for i in range(7))
             err = _error_norm(e, y, y_new, rtol, atol)
-            if err > 1.0:
+            if not err <= 1.0:  # rejected (a NaN from an overflow too)
                 nrej += 1
-                h = hh * max(fac_min, safety * err ** -0.2)
+                h = hh * (fac_min if not err < math.inf else max(fac_min, safety * err ** -0.2))
+                if h < 1e-14 * max(1.0, abs(tc)):
+                    raise RuntimeError(
+                        f"dopri5: the step fell below {h:.3g} s at t={tc!r} (rtol={rtol:g}, "
+                        f"atol={atol:g}); the torque or the tolerances make the problem too stiff.")
                 continue
             t_new = b if last else tc + hh
             # dense output at every requested time inside (tc, t_new]
