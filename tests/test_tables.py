@@ -275,6 +275,18 @@ def test_v1_b2a_equals_a2b(tmp_path, first):
     assert_allclose(tb.w, w, atol=W_FD_TOL, rtol=0)
 
 
+def test_spice_quaternions_via_v1_b2a_scalar_first(tmp_path):
+    """SPICE's m2q of the C-matrix (v_body = C v_ref) written as 1.0 FIRST B2A, as docs/data.md says."""
+    spice = pytest.importorskip("spiceypy")
+    q, _ = truth(T)
+    c_matrices = np.ascontiguousarray(np.transpose(Rotation.from_quat(q).as_matrix(), (0, 2, 1)))
+    qs = np.array([spice.m2q(np.ascontiguousarray(c)) for c in c_matrices])  # scalar first
+    text = aem("1.0", [(meta("1.0", T, "QUATERNION", ATTITUDE_DIR="B2A", QUATERNION_TYPE="FIRST"),
+                        data_rows(T, qs), [])])
+    tab = read_table(write(tmp_path, text))
+    assert np.max(angle_error(tab.q, q)) < 1e-14
+
+
 def test_v1_b2a_quaternion_only(tmp_path):
     q, _ = truth(T)
     b2a = aem("1.0", [(meta("1.0", T, "QUATERNION", ATTITUDE_DIR="B2A"),

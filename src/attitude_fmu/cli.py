@@ -28,8 +28,12 @@ import numpy as np
 
 PROG = "attitude-fmu"
 DEFAULT_FMU = Path("dist") / "Attitude.fmu"
-METHODS = ("linear", "slerp", "hermite", "polynomial", "squad", "propagate")
-TIMINGS = ("linear", "smoothstep", "smootherstep", "rates")
+try:  # one registry of names: the interpolation module's
+    from .interpolation import METHODS as _METHODS, TIMINGS
+    METHODS = tuple(_METHODS)
+except ImportError:  # pragma: no cover - only while the module is missing
+    METHODS = ("linear", "slerp", "hermite", "polynomial", "squad", "propagate")
+    TIMINGS = ("linear", "smoothstep", "smootherstep", "rates")
 
 
 class CommandError(Exception):
@@ -66,7 +70,11 @@ def cmd_validate(args) -> int:
     fmu = Path(args.fmu)
     if not fmu.is_file():
         raise CommandError(f"{fmu}: no such FMU (run `{PROG} build` first)")
-    problems = list(_fmu_tools().validate_fmu(str(fmu)))
+    tools = _fmu_tools()
+    try:
+        problems = list(tools.validate_fmu(str(fmu)))
+    except Exception as exc:
+        raise CommandError(f"{fmu}: not a valid FMU ({_one_line(exc)})") from None
     for line in _fmu_summary(fmu):
         print(line)
     if problems:
@@ -132,6 +140,12 @@ def cmd_interpolate(args) -> int:
         opts["degree"] = args.degree
     if args.timing is not None:
         opts["timing"] = args.timing
+    if args.inertia is not None:
+        opts["inertia"] = _floats(args.inertia, "--inertia", (3, 9))
+        if len(opts["inertia"]) == 9:
+            opts["inertia"] = np.reshape(opts["inertia"], (3, 3))
+    if args.torque is not None:
+        opts["torque"] = _floats(args.torque, "--torque", (3,))
     itp = table.interpolator(args.method, extrapolate=args.extrapolate, **opts)
     parts = []
     for k, tq in enumerate(_query_times(args, table)):
@@ -155,6 +169,17 @@ def cmd_interpolate(args) -> int:
     path = write_table(out, args.output)
     print(f"{path}: {len(out)} samples ({itp.methods[0]})")
     return 0
+
+
+def _floats(text, option, counts):
+    try:
+        vals = [float(x) for x in text.replace(",", " ").split()]
+    except ValueError:
+        vals = []
+    if len(vals) not in counts:
+        raise CommandError(f"{option} expects {' or '.join(map(str, counts))} comma-separated "
+                           f"numbers, got {text!r}")
+    return np.array(vals)
 
 
 def _parse_params(items) -> dict:
@@ -291,8 +316,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="interpolation method (default: the table's, else hermite with "
                         "rates / slerp without)")
     p.add_argument("--degree", type=int, default=None, help="polynomial degree")
-    p.add_argument("--timing", default=None,
-                   help="slerp time function: linear, smoothstep, smootherstep")
+    p.add_argument("--timing", choices=TIMINGS, default=None,
+                   help="slerp time function (rates: matches the sample rates)")
+    p.add_argument("--inertia", metavar="J",
+                   help="body inertia (kg.m2) for --method propagate: 'Jxx,Jyy,Jzz' or the "
+                        "9 components of the tensor")
+    p.add_argument("--torque", metavar="T", help="constant body torque 'Tx,Ty,Tz' (N.m)")
     p.add_argument("--extrapolate", action="store_true",
                    help="allow query times outside the table (propagated)")
     p.add_argument("--scalar-first", action="store_true",

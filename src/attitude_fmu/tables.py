@@ -366,7 +366,7 @@ def _float_cell(text, path, line, col, name):
     return v
 
 
-def _check_rows(path, lines, t, q, what="CSV"):
+def _check_rows(path, lines, t, q):
     """Times increasing and quaternions valid, errors naming the line."""
     d = np.diff(t)
     if np.any(d <= 0.0):
@@ -692,10 +692,6 @@ _KVN_RE = re.compile(r"^([A-Z][A-Z0-9_]*)\s*=\s*(.*?)\s*$")
 _TIME_SYSTEMS_UTC = {"UTC"}
 
 
-class _AemError(ValueError):
-    pass
-
-
 def _fail(path, line, msg):
     where = f"{path}, line {line}" if line else f"{path}"
     raise ValueError(f"{where}: {msg}")
@@ -1011,7 +1007,7 @@ def _segment_table(path, seg, version, head, epoch0, body_frame):
     name = {"A": a_name, "B": b_name}
     rows_lines = [ln for ln, _ in seg["rows"]]
     norms = np.linalg.norm(q_file, axis=1)
-    qn = _check_rows(path, rows_lines, t, q_file, what="AEM")
+    qn = _check_rows(path, rows_lines, t, q_file)
     # q_sd: attitude of dst relative to src, v_src = R(q_sd) v_dst
     if body == dst:
         q, conj = qn, False
