@@ -420,6 +420,35 @@ def test_inertially_fixed_torque_grows_momentum_linearly(method, tol):
     assert_allclose(H, H0 + np.outer(t, tau_ref), atol=tol * np.linalg.norm(H0), rtol=0)
 
 
+@pytest.mark.parametrize("method, order", [("rk4", 4), ("rkmk4", 4), ("splitting", 2)])
+def test_damping_torque_closed_form_and_order(method, order):
+    # tau = -k w about principal axis 2 from w0: w = w0 exp(-k t / I),
+    # theta = w0 I / k (1 - exp(-k t / I)). A torque that depends on w: the
+    # splitting's Heun kicks keep it second order.
+    k, I2, w0 = 0.3, I_ASYM[1], 0.8
+    t = np.linspace(0.0, 10.0, 11)
+    theta = w0 * I2 / k * (1.0 - np.exp(-k * t / I2))
+    qt = Q.multiply(Q0, Q.from_axis_angle([0, 1.0, 0], theta))
+    errs = []
+    for h in (0.1, 0.05):
+        q, w = propagate(Q0, [0, w0, 0], t, I_ASYM, torque=lambda tt, qq, ww: -k * ww,
+                         method=method, step=h)
+        errs.append(np.max(angle(q, qt)))
+        assert_allclose(w[:, 1], w0 * np.exp(-k * t / I2), atol=1e-5, rtol=0)
+    assert errs[0] <= 1e-4   # rad, measured 2e-8 (rk4), 8e-10 (rkmk4), 2e-5 (splitting)
+    assert abs(math.log2(errs[0] / errs[1]) - order) <= 0.2
+
+
+def test_damping_torque_dopri5():
+    k, I2, w0 = 0.3, I_ASYM[1], 0.8
+    t = np.linspace(0.0, 10.0, 11)
+    q, w = propagate(Q0, [0, w0, 0], t, I_ASYM, torque=lambda tt, qq, ww: -k * ww,
+                     method="dopri5", rtol=1e-11, atol=1e-14)
+    theta = w0 * I2 / k * (1.0 - np.exp(-k * t / I2))
+    assert np.max(angle(q, Q.multiply(Q0, Q.from_axis_angle([0, 1.0, 0], theta)))) <= 1e-10
+    assert_allclose(w[:, 1], w0 * np.exp(-k * t / I2), atol=1e-10, rtol=0)
+
+
 # ---------------------------------------------------------------------------
 # Non-diagonal inertia: the same motion as the principal-axis twin
 # ---------------------------------------------------------------------------

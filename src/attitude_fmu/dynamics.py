@@ -289,12 +289,16 @@ def _step_splitting(t, q, w, h, tau, J, Jinv):
     #   every step (a drift of 2e-12 in 1e5 steps for diag(1, 2, 3)), and
     #   sums of |M|-sized terms with a steady small torque round the same way
     #   step after step (like t += h).
+    #
+    # A callable torque kicks by Heun's rule at frozen (t, q): second order
+    # also when it depends on w (damping); for a torque of (t, q) alone both
+    # evaluations agree and the kick is exactly (h/2) tau.
     f = callable(tau)
     (p1, i1), (p2, i2), (p3, i3) = _principal(J)
     M0 = _matvec(J, w)
     h2 = 0.5 * h
-    ta = tau(t, q, w) if f else tau
-    Mk = (M0[0] + h2 * ta[0], M0[1] + h2 * ta[1], M0[2] + h2 * ta[2])  # sets the turn angles only
+    K = _kick(t, q, w, tau, h2, Jinv) if f else (h2 * tau[0], h2 * tau[1], h2 * tau[2])
+    Mk = (M0[0] + K[0], M0[1] + K[1], M0[2] + K[2])  # sets the turn angles only
     r, M = _axis_turn(_IDENTITY, Mk, p1, i1, h2)
     r, M = _axis_turn(r, M, p2, i2, h2)
     r, M = _axis_turn(r, M, p3, i3, h)
@@ -316,14 +320,25 @@ def _step_splitting(t, q, w, h, tau, J, Jinv):
     # R(r)^T M - M0 for M = M0 + kick: the turn by r* = (-u, rw)
     u = (-ux, -uy, -uz)
     d0 = _turn_increment(u, rw, M0)
-    dk = _turn_increment(u, rw, ta)
-    dM = (d0[0] + h2 * (ta[0] + dk[0]), d0[1] + h2 * (ta[1] + dk[1]), d0[2] + h2 * (ta[2] + dk[2]))
+    dk = _turn_increment(u, rw, K)
+    dM = (d0[0] + (K[0] + dk[0]), d0[1] + (K[1] + dk[1]), d0[2] + (K[2] + dk[2]))
     if f:
         dw = _matvec(Jinv, dM)
-        ta = tau(t + h, q, (w[0] + dw[0], w[1] + dw[1], w[2] + dw[2]))
-    dM = (dM[0] + h2 * ta[0], dM[1] + h2 * ta[1], dM[2] + h2 * ta[2])
+        K = _kick(t + h, q, (w[0] + dw[0], w[1] + dw[1], w[2] + dw[2]), tau, h2, Jinv)
+    dM = (dM[0] + K[0], dM[1] + K[1], dM[2] + K[2])
     dw = _matvec(Jinv, dM)
     return q, (w[0] + dw[0], w[1] + dw[1], w[2] + dw[2])
+
+
+def _kick(t, q, w, tau, dt, Jinv):
+    """Momentum change of ``M' = tau(t, q, w)`` over ``dt`` at frozen ``t, q`` (Heun)."""
+    ta = tau(t, q, w)
+    d = _matvec(Jinv, ta)
+    tb = tau(t, q, (w[0] + dt * d[0], w[1] + dt * d[1], w[2] + dt * d[2]))
+    if ta == tb:
+        return (dt * ta[0], dt * ta[1], dt * ta[2])
+    hd = 0.5 * dt
+    return (hd * (ta[0] + tb[0]), hd * (ta[1] + tb[1]), hd * (ta[2] + tb[2]))
 
 
 # Dormand-Prince 5(4) tableau, error weights and dense-output polynomial
