@@ -517,6 +517,18 @@ def test_scalar_path_with_callable_torque_matches_batch(method):
     assert_allclose(w, wb[-1], atol=SCALAR_VS_BATCH, rtol=0)
 
 
+@pytest.mark.parametrize("method", FIXED_STEP_METHODS + ("dopri5",))
+def test_scalar_path_uses_no_numpy(method, monkeypatch):
+    import attitude_fmu.dynamics as D
+    Jr, Jir = scalar_inertia([[1.2, 0.1, -0.05], [0.1, 2.0, 0.2], [-0.05, 0.2, 2.6]])
+    rigid_body_step(Q0_FLOATS, (0.1, 0.2, 0.3), 0.001, (0.0, 0.0, 0.01), Jr, Jir, method)  # caches the axes
+    monkeypatch.setattr(D, "np", None)   # any numpy use in the step would now raise
+    q, w = rigid_body_step(Q0_FLOATS, (0.1, 0.2, 0.3), 0.001, (0.0, 0.0, 0.01), Jr, Jir, method)
+    assert all(type(x) is float for x in q + w)
+    q, w = rigid_body_step(q, w, 0.001, lambda t, q, w: (0.0, -0.1 * w[1], 0.0), Jr, Jir, method)
+    assert all(type(x) is float for x in q + w)
+
+
 def test_default_step_and_output_grid():
     # outputs off the default grid: steps are shortened to land on each output
     t = np.array([0.0, 0.013, 0.5, 0.5001, 2.0])
