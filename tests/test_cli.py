@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
+from scipy.spatial.transform import Rotation
 
 from attitude_fmu.tables import read_table
 from test_tables import (HERMITE_TOL, OFFSET_90, T, aem, angle_error, data_rows, meta,
@@ -160,6 +161,28 @@ def test_interpolate_two_segments_keeps_them_apart(tmp_path):
     assert s1.t[-1] == 10.0 and s2.t[0] == 10.0
     assert np.max(angle_error(s1.q, truth(s1.t)[0])) < HERMITE_TOL
     assert np.max(angle_error(s2.q, truth(s2.t, OFFSET_90)[0])) < HERMITE_TOL
+
+
+def test_interpolate_flags_the_ambiguous_intervals(tmp_path):
+    from attitude_fmu.tables import AttitudeTable, write_table
+
+    # a spin about a fixed axis speeding up: 1 s steps of 1.15 .. 3.85 rad
+    t = np.arange(0.0, 10.0)
+    axis = np.array([0.0, 0.3, 1.0]) / np.linalg.norm([0.0, 0.3, 1.0])
+    angle = 1.0 * t + 0.15 * t ** 2
+    q = Rotation.from_rotvec(np.outer(angle, axis)).as_quat()
+    src = write_table(AttitudeTable(t, q, epoch="2026-12-12T05:00:00"), tmp_path / "spin.aem")
+    out = tmp_path / "out.csv"
+    proc = run("interpolate", src, "--rate", 4, "--method", "slerp", "-o", out)
+    assert proc.returncode == 0, proc.stderr
+    tab = read_table(out)
+    # truth: the short-way angle between consecutive samples, from scipy
+    step = (Rotation.from_quat(q[1:]) * Rotation.from_quat(q[:-1]).inv()).magnitude()
+    interval = np.clip(np.searchsorted(t, tab.t, side="right") - 1, 0, len(t) - 2)
+    expected = step[interval] > 0.9 * np.pi
+    assert expected.any() and not expected.all()
+    assert_array_equal(tab.columns["ambiguous"].astype(bool), expected)
+    assert "START_TIME" not in tab.metadata  # the source's layout is not carried over
 
 
 # ---------------------------------------------------------------------------

@@ -559,6 +559,14 @@ def test_other_malformed_metadata(tmp_path, old, new, needle, phrase):
     expect_error(tmp_path, text, line_of(text, needle), phrase)
 
 
+def test_segments_in_different_time_systems(tmp_path):
+    text, _, _ = two_segment_text()
+    k = [i for i, ln in enumerate(text.splitlines(), 1) if ln.startswith("TIME_SYSTEM")][1]
+    lines = text.splitlines()
+    lines[k - 1] = "TIME_SYSTEM          = TAI"
+    expect_error(tmp_path, "\n".join(lines) + "\n", k, "one time system")
+
+
 def test_epoch_outside_start_stop(tmp_path):
     text = good_text().replace(f"STOP_TIME            = {epoch_text(T[5])}",
                                f"STOP_TIME            = {epoch_text(T[4])}")

@@ -132,7 +132,7 @@ def _query_times(args, table) -> list:
 
 def cmd_interpolate(args) -> int:
     from .interpolation import Interpolator  # noqa: F401  (fail early if absent)
-    from .tables import AttitudeTable, _concat, read_table, write_table
+    from .tables import AttitudeTable, _concat, identity_metadata, read_table, write_table
 
     table = read_table(args.table, scalar_first=args.scalar_first)
     opts = {}
@@ -151,18 +151,23 @@ def cmd_interpolate(args) -> int:
     for k, tq in enumerate(_query_times(args, table)):
         if tq.size == 0:
             continue
-        cols = {}
         if args.rate is not None:
             # one output segment per input segment, each from its own samples only
+            src, method = table.segments[k], itp.methods[k]
             q, w = itp.interpolators[k](tq)
+            cols = {"ambiguous": itp.ambiguous_at(tq, segment=k).astype(np.int64)}
         else:
             # the segment serving each time (the later one at a shared boundary)
+            src, method = table, itp.methods[0]
             q, w = itp(tq)
+            cols = {"ambiguous": itp.ambiguous_at(tq).astype(np.int64)}
             if len(table.segments) > 1:
-                cols = {"segment": itp.segment_of(tq)}
-        parts.append(AttitudeTable(tq, q, w, epoch=table.epoch, metadata=table.metadata,
-                                   method=itp.methods[min(k, len(itp.methods) - 1)],
-                                   degree=args.degree, columns=cols))
+                cols["segment"] = itp.segment_of(tq)
+        degree = args.degree if args.degree is not None else (
+            src.degree if method == "polynomial" else None)
+        parts.append(AttitudeTable(tq, q, w, epoch=table.epoch,
+                                   metadata=identity_metadata(src.metadata),
+                                   method=method, degree=degree, columns=cols))
     if not parts:
         raise CommandError("no query time falls inside the table's usable span")
     out = _concat(parts) if len(parts) > 1 else parts[0]

@@ -154,6 +154,21 @@ class AttitudeTable:
                                      extrapolate=extrapolate, **options)
 
 
+#: Metadata that describe a file's layout rather than the attitude's identity;
+#: :func:`identity_metadata` leaves them out of a derived (e.g. resampled) table.
+_LAYOUT_KEYS = {"CCSDS_AEM_VERS", "CREATION_DATE", "START_TIME", "STOP_TIME",
+                "USEABLE_START_TIME", "USEABLE_STOP_TIME", "ATTITUDE_TYPE", "QUATERNION_TYPE",
+                "ATTITUDE_DIR", "RATE_FRAME", "ANGVEL_FRAME", "INTERPOLATION_METHOD",
+                "INTERPOLATION_DEGREE", "SEGMENT_COMMENT", "EULER_ROT_SEQ", "segments",
+                "converted_from"}
+
+
+def identity_metadata(metadata) -> dict:
+    """The metadata worth carrying to a table derived from another (object, frames, time system)."""
+    return {k: (list(v) if isinstance(v, list) else v) for k, v in metadata.items()
+            if k not in _LAYOUT_KEYS}
+
+
 def _concat(segments, **kw) -> AttitudeTable:
     """A table made of ``segments`` (one segment: that segment itself)."""
     if len(segments) == 1:
@@ -232,6 +247,28 @@ class SegmentedInterpolator:
             lo, hi = self.spans[k]
             idx[(idx < 0) & (tq >= lo) & (tq <= hi)] = k
         return idx
+
+    def ambiguous_at(self, tq, segment=None) -> np.ndarray:
+        """Whether the sample interval holding each time is flagged ambiguous, shape (M,).
+
+        ``segment`` forces the segment (default: the one serving each time);
+        times outside a segment's samples are never ambiguous (extrapolation).
+        See ``Interpolator.ambiguous``.
+        """
+        tq = np.atleast_1d(np.asarray(tq, dtype=np.float64))
+        idx = np.full(tq.shape, segment, dtype=np.intp) if segment is not None \
+            else self.segment_of(tq)
+        out = np.zeros(tq.shape, dtype=bool)
+        for k, itp in enumerate(self.interpolators):
+            sel = idx == k
+            if not np.any(sel):
+                continue
+            ts = self.table.segments[k].t
+            flags = np.asarray(getattr(itp, "ambiguous", np.zeros(len(ts) - 1, bool)), bool)
+            i = np.clip(np.searchsorted(ts, tq[sel], side="right") - 1, 0, len(ts) - 2)
+            inside = (tq[sel] >= ts[0]) & (tq[sel] <= ts[-1])
+            out[sel] = flags[i] & inside
+        return out
 
     def __call__(self, tq):
         """Attitude (M, 4) and body rate (M, 3, rad/s) at times ``tq`` (s from epoch).
@@ -521,7 +558,7 @@ def write_csv(table: AttitudeTable, path, *, scalar_first=False) -> Path:
     header = ["t"] + (["q0", "q1", "q2", "q3"] if scalar_first else ["q1", "q2", "q3", "q4"])
     if table.w is not None:
         header += ["w1", "w2", "w3"]
-    extra = [k for k in table.columns if _norm_name(k) != "segment"]
+    extra = [k for k in table.columns if len(segs) == 1 or _norm_name(k) != "segment"]
     header += extra
     if len(segs) > 1:
         header.append("segment")
@@ -868,7 +905,12 @@ def read_aem(path, *, body_frame=None) -> AttitudeTable:
     head = {k: v for k, v in header.items() if k != "COMMENT" or v}
     epoch0 = None
     tables = []
+    ts0 = segments_raw[0]["meta"]["TIME_SYSTEM"].strip().upper()
     for seg in segments_raw:
+        ts = seg["meta"]["TIME_SYSTEM"].strip().upper()
+        if ts != ts0:
+            _fail(path, seg["meta_lines"]["TIME_SYSTEM"], f"TIME_SYSTEM = {ts} differs from the "
+                  f"first segment's {ts0}; expected one time system for the whole file.")
         tab, epoch0 = _segment_table(path, seg, version, head, epoch0, body_frame)
         tables.append(tab)
     table = _concat(tables)
