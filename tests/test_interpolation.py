@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose
 from attitude_fmu import quaternion as Q
 from attitude_fmu.interpolation import METHODS, Interpolator, interpolate
 
-SAMPLE_ANGLE = 1e-15 * 4     # rad: samples reproduced (a few roundings of unit quaternions)
+SAMPLE_ANGLE = 1e-15         # rad: samples reproduced
 SAMPLE_RATE = 1e-12          # rad/s: given rates reproduced by the rate-using methods
 SPIN_EXACT = 1e-14           # rad: slerp on a constant-rate spin
 MEAN_RATE_EXACT = 1e-9       # rad: mean_rate methods on a constant-rate spin, several turns per step
@@ -96,8 +96,10 @@ def test_samples_reproduced(method, opts, rates, samples):
         pytest.skip("least squares does not pass through the samples (by design)")
     if opts.get("normalize", True):
         assert_allclose(np.linalg.norm(qo, axis=-1), 1.0, atol=4e-16)
-    assert np.max(Q.angle_between(qo, q)) < SAMPLE_ANGLE * (30 if method == "polynomial" else 1), \
-        "polynomial fits solve a small Vandermonde system: a few more roundings"
+    assert np.max(Q.angle_between(qo, q)) < SAMPLE_ANGLE
+    # and from the interval on the other side of each sample (the batch call takes the right one)
+    for i in range(1, t.size):
+        assert Q.angle_between(np.array(itp.segment(i - 1)(t[i])[0]), q[i]) < SAMPLE_ANGLE
     if rates and method in ("hermite", "polynomial"):
         assert_allclose(wo, w, atol=SAMPLE_RATE)
 

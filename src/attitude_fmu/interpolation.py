@@ -235,85 +235,78 @@ def _branches(q, w, t):
 class _Form:
     """Per-interval coefficients of ``q = A exp(f phi/2) p/|p|`` (see module docstring).
 
-    Attributes hold arrays over K intervals: ``t0``, ``T`` (K,), ``PA`` and
-    ``PB`` (n, 4, K) ascending powers (``PB`` None when every ``phi`` is 0),
-    ``theta`` (K,) = ``|phi|/2``, and either ``V`` (2n-1, 3, K) for ``f = u``
-    or ``V1`` (2n-1, 3, K) and ``V2`` (2n-2, 3, K) for another timing ``F``
-    (descending coefficients (nf, K), or a callable pair).
+    Arrays over K intervals: ``t0``, ``T`` (K,); ``PA = A (x) p`` and
+    ``PB = A (x) [e, 0] (x) p`` (n, 4, K), ascending powers of ``u`` (``PB``
+    None when every ``phi`` is 0); ``theta = |phi|/2`` (K,); ``V1`` (2n-1, 3,
+    K) the coefficients of ``vec(p* [phi, 0] p)`` (None with ``PB``). The
+    other part of the rate, ``2 vec(p* p') = 2 vec(PA* PA')``, comes from the
+    value and derivative of ``PA`` at the query. ``timing``: None for
+    ``f(u) = u``, ``("poly", F)`` with descending coefficients F (nf, K), or
+    ``("call", f, df)``.
     """
 
     def __init__(self, t0, T, A, phi, p, normalize=True, timing=None):
-        K, n, _ = p.shape
         self.t0 = t0
         self.T = T
         self.normalize = normalize
-        self.timing = timing                 # None | ("poly", F desc (nf, K)) | ("call", f, df)
+        self.timing = timing
         th = 0.5 * np.sqrt(np.einsum("ij,ij->i", phi, phi))
-        if A is None:
-            PA = p
-        else:
-            PA = Q.multiply(A[:, None, :], p)
+        PA = p if A is None else Q.multiply(A[:, None, :], p)
         self.PA = np.ascontiguousarray(PA.transpose(1, 2, 0))
         if np.any(th > 0.0):
             e = phi / np.where(th > 0.0, 2.0 * th, 1.0)[:, None]
             B = Q.multiply(A, _pure(e))
             self.PB = np.ascontiguousarray(Q.multiply(B[:, None, :], p).transpose(1, 2, 0))
             self.theta = th
-            pc = Q.conjugate(p)
-            V1 = _conv(pc, Q.multiply(_pure(phi)[:, None, :], p))[..., :3]
-        else:
-            self.PB = None
-            self.theta = None
-            V1 = None
-        if n > 1:
-            dp = p[:, 1:] * np.arange(1, n, dtype=float)[None, :, None]
-            V2 = 2.0 * _conv(Q.conjugate(p), dp)[..., :3]
-        else:
-            V2 = np.zeros((K, 1, 3))
-        if timing is None:
-            V = np.zeros((K, 2 * n - 1, 3))
-            V[:, :V2.shape[1]] += V2
-            if V1 is not None:
-                V += V1
-            self.V = np.ascontiguousarray(V.transpose(1, 2, 0))
-            self.V1 = self.V2 = None
-        else:
-            self.V = None
-            if V1 is None:
-                V1 = np.zeros((K, 1, 3))
+            V1 = _conv(Q.conjugate(p), Q.multiply(_pure(phi)[:, None, :], p))[..., :3]
             self.V1 = np.ascontiguousarray(V1.transpose(1, 2, 0))
-            self.V2 = np.ascontiguousarray(V2.transpose(1, 2, 0))
+        else:
+            self.PB = self.theta = self.V1 = None
 
     # ---- batch
     def evaluate(self, idx, tq, q_out, w_out):
         """Fill ``q_out`` (4, B) and ``w_out`` (3, B) for intervals ``idx`` at times ``tq``."""
-        T = self.T[idx]
-        u = (tq - self.t0[idx]) / T
-        pa = _horner(self.PA[:, :, idx], u)
-        n2 = pa[0] * pa[0] + pa[1] * pa[1] + pa[2] * pa[2] + pa[3] * pa[3]
-        if self.timing is None:
-            g = u
-        elif self.timing[0] == "poly":
-            g, gd = _poly_d(self.timing[1][:, idx], u)
-        else:
-            g = np.asarray(self.timing[1](u), dtype=float) * np.ones_like(u)
-            gd = np.asarray(self.timing[2](u), dtype=float) * np.ones_like(u)
+        T = np.take(self.T, idx)
+        u = tq - np.take(self.t0, idx)
+        u /= T
+        C = np.take(self.PA, idx, axis=2)
+        pa = C[-1].copy()
+        da = np.zeros_like(pa)
+        for k in range(C.shape[0] - 2, -1, -1):
+            da *= u
+            da += pa
+            pa *= u
+            pa += C[k]
+        ax, ay, az, aw = pa
+        dx, dy, dz, dw = da
+        n2 = ax * ax + ay * ay + az * az + aw * aw
+        # 2 vec(pa* pa') = 2 (aw da_v - dw a_v - a_v x da_v)
+        w_out[0] = aw * dx - dw * ax - (ay * dz - az * dy)
+        w_out[1] = aw * dy - dw * ay - (az * dx - ax * dz)
+        w_out[2] = aw * dz - dw * az - (ax * dy - ay * dx)
+        w_out *= 2.0
         if self.PB is not None:
-            ang = self.theta[idx] * g
-            pb = _horner(self.PB[:, :, idx], u)
+            if self.timing is None:
+                g = u
+                w_out += _horner(np.take(self.V1, idx, axis=2), u)
+            else:
+                if self.timing[0] == "poly":
+                    g, gd = _poly_d(np.take(self.timing[1], idx, axis=1), u)
+                else:
+                    g = np.asarray(self.timing[1](u), dtype=float) * np.ones_like(u)
+                    gd = np.asarray(self.timing[2](u), dtype=float) * np.ones_like(u)
+                w_out += gd * _horner(np.take(self.V1, idx, axis=2), u)
+            ang = np.take(self.theta, idx) * g
+            pb = _horner(np.take(self.PB, idx, axis=2), u)
             np.multiply(np.cos(ang), pa, out=q_out)
-            q_out += np.sin(ang) * pb
+            pb *= np.sin(ang)
+            q_out += pb
         else:
             q_out[...] = pa
-        den = n2 * T
         if self.normalize:
             q_out /= np.sqrt(n2)
-        if self.V is not None:
-            w_out[...] = _horner(self.V[:, :, idx], u)
-        else:
-            w_out[...] = gd * _horner(self.V1[:, :, idx], u)
-            w_out += _horner(self.V2[:, :, idx], u)
-        w_out /= den
+        n2 *= T
+        w_out /= n2
 
     # ---- scalar
     def segment(self, i):
@@ -326,9 +319,7 @@ class _Form:
             float(self.t0[i]), float(self.T[i]), desc(self.PA),
             None if self.PB is None else desc(self.PB),
             0.0 if self.theta is None else float(self.theta[i]),
-            None if self.V is None else desc(self.V),
             None if self.V1 is None else desc(self.V1),
-            None if self.V2 is None else desc(self.V2),
             tim, self.normalize)
 
 
@@ -339,44 +330,56 @@ class _PolySegment:
     meant for ``t`` in the interval it was made for.
     """
 
-    __slots__ = ("t0", "T", "pa", "pb", "theta", "v", "v1", "v2", "timing", "normalize")
+    __slots__ = ("t0", "T", "pa", "pb", "theta", "v1", "timing", "normalize")
 
-    def __init__(self, t0, T, pa, pb, theta, v, v1, v2, timing, normalize):
+    def __init__(self, t0, T, pa, pb, theta, v1, timing, normalize):
         self.t0, self.T, self.pa, self.pb, self.theta = t0, T, pa, pb, theta
-        self.v, self.v1, self.v2, self.timing, self.normalize = v, v1, v2, timing, normalize
+        self.v1, self.timing, self.normalize = v1, timing, normalize
 
     def __call__(self, t):
         T = self.T
         u = (t - self.t0) / T
-        ax, ay, az, aw = _horner_s(self.pa, u)
+        it = iter(self.pa)
+        ax, ay, az, aw = next(it)
+        dx = dy = dz = dw = 0.0
+        for cx, cy, cz, cw in it:
+            dx = dx * u + ax
+            dy = dy * u + ay
+            dz = dz * u + az
+            dw = dw * u + aw
+            ax = ax * u + cx
+            ay = ay * u + cy
+            az = az * u + cz
+            aw = aw * u + cw
         n2 = ax * ax + ay * ay + az * az + aw * aw
-        tim = self.timing
-        if tim is None:
-            g = u
-        elif tim[0] == "poly":
-            g, gd = _poly_s(tim[1], u)
-        else:
-            g = float(tim[1](u))
-            gd = float(tim[2](u))
+        vx = (aw * dx - dw * ax - (ay * dz - az * dy)) * 2.0
+        vy = (aw * dy - dw * ay - (az * dx - ax * dz)) * 2.0
+        vz = (aw * dz - dw * az - (ax * dy - ay * dx)) * 2.0
         if self.pb is not None:
+            tim = self.timing
+            ux, uy, uz = _horner_s(self.v1, u)
+            if tim is None:
+                g = u
+                vx, vy, vz = vx + ux, vy + uy, vz + uz
+            else:
+                if tim[0] == "poly":
+                    g, gd = _poly_s(tim[1], u)
+                else:
+                    g = float(tim[1](u))
+                    gd = float(tim[2](u))
+                vx, vy, vz = vx + gd * ux, vy + gd * uy, vz + gd * uz
             ang = self.theta * g
             c = math.cos(ang)
             s = math.sin(ang)
             bx, by, bz, bw = _horner_s(self.pb, u)
-            ax = c * ax + s * bx
-            ay = c * ay + s * by
-            az = c * az + s * bz
-            aw = c * aw + s * bw
-        den = n2 * T
+            ax = c * ax + bx * s
+            ay = c * ay + by * s
+            az = c * az + bz * s
+            aw = c * aw + bw * s
         if self.normalize:
             r = math.sqrt(n2)
             ax, ay, az, aw = ax / r, ay / r, az / r, aw / r
-        if self.v is not None:
-            vx, vy, vz = _horner_s(self.v, u)
-        else:
-            vx, vy, vz = _horner_s(self.v1, u)
-            ux, uy, uz = _horner_s(self.v2, u)
-            vx, vy, vz = gd * vx + ux, gd * vy + uy, gd * vz + uz
+        den = n2 * T
         return (ax, ay, az, aw), (vx / den, vy / den, vz / den)
 
 
@@ -488,8 +491,8 @@ class _Squad:
     def evaluate(self, idx, tq, q_out, w_out):
         T = self.T[idx]
         u = (tq - self.t0[idx]) / T
-        q, w = _squad_eval(np, self.A[:, idx], self.phi[:, idx], self.a[:, idx],
-                           self.psi[:, idx], u, T)
+        q, w = _squad_eval(np, np.take(self.A, idx, axis=1), np.take(self.phi, idx, axis=1), np.take(self.a, idx, axis=1),
+                           np.take(self.psi, idx, axis=1), u, T)
         q_out[...] = q
         w_out[...] = w
 
@@ -757,6 +760,11 @@ class Interpolator:
                                  f"with method={method!r}.")
         self.method = method
         self.t = t
+        dt = np.diff(t)
+        h = (t[-1] - t[0]) / (N - 1)
+        uniform = N > 2 and np.max(np.abs(dt - h)) <= 1e-9 * h
+        self._step = h if uniform else None
+        self._inv_step = 1.0 / h
         self.w = w
         self.extrapolate = bool(extrapolate)
         if not (mean_rate == "auto" or isinstance(mean_rate, (bool, np.bool_))):
@@ -888,13 +896,30 @@ class Interpolator:
         return _Form(self.t[:-1], T, A, phi, p, self.normalize)
 
     # ---- evaluation
-    def _eval_interior(self, tq, idx):
+    def _locate(self, tq):
+        """Interval index of each time (``t[i] <= tq < t[i+1]``, the last interval for ``t[-1]``)."""
+        t = self.t
+        last = t.size - 2
+        if self._step is not None:
+            # uniform samples: the guess is off by at most one; fix it exactly
+            idx = ((tq - t[0]) * self._inv_step).astype(np.intp)
+            np.clip(idx, 0, last, out=idx)
+            idx -= t[idx] > tq
+            np.clip(idx, 0, last, out=idx)
+            idx += (t[idx + 1] <= tq) & (idx < last)
+            return idx
+        idx = np.searchsorted(t, tq, side="right") - 1
+        np.clip(idx, 0, last, out=idx)
+        return idx
+
+    def _eval_interior(self, tq, idx=None):
         M = tq.size
         qo = np.empty((4, M))
         wo = np.empty((3, M))
         for s in range(0, M, _BLOCK):
             e = min(M, s + _BLOCK)
-            self._form.evaluate(idx[s:e], tq[s:e], qo[:, s:e], wo[:, s:e])
+            ib = self._locate(tq[s:e]) if idx is None else idx[s:e]
+            self._form.evaluate(ib, tq[s:e], qo[:, s:e], wo[:, s:e])
         return qo.T, wo.T
 
     def __call__(self, t_query):
@@ -916,16 +941,14 @@ class Interpolator:
         tq = as_query(t_query, t[0], t[-1], extrapolate=self.extrapolate, name="t_query")
         shape = tq.shape
         tq = tq.ravel()
-        idx = np.searchsorted(t, tq, side="right") - 1
-        np.clip(idx, 0, t.size - 2, out=idx)
-        inside = (tq >= t[0]) & (tq <= t[-1])
-        if inside.all():
-            qo, wo = self._eval_interior(tq, idx)
+        if not self.extrapolate or (tq.size and tq.min() >= t[0] and tq.max() <= t[-1]):
+            qo, wo = self._eval_interior(tq)
         else:
+            inside = (tq >= t[0]) & (tq <= t[-1])
             qo = np.empty((tq.size, 4))
             wo = np.empty((tq.size, 3))
             if inside.any():
-                qo[inside], wo[inside] = self._eval_interior(tq[inside], idx[inside])
+                qo[inside], wo[inside] = self._eval_interior(tq[inside])
             for side, sel in ((0, tq > t[-1]), (1, tq < t[0])):
                 if sel.any():
                     qo[sel], wo[sel] = self._extrapolate(side, tq[sel])
