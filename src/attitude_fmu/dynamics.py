@@ -68,9 +68,10 @@ METHODS = ("rk4", "rkmk4", "dopri5", "splitting")
 #: The integrators with a fixed step; :func:`rigid_body_step` also accepts
 #: ``"dopri5"`` (one step of its 5th-order formula, no step control).
 FIXED_STEP_METHODS = ("rk4", "rkmk4", "splitting")
-#: Default fixed step (s) of the fixed-step methods: 10 ms keeps rk4/rkmk4
-#: errors near 1e-9 rad per second of flight at body rates of ~1 rad/s
-#: (error ~ (w h)^4 per unit angle). ``dopri5`` has no largest step by default.
+#: Default fixed step (s) of the fixed-step methods. At body rates near
+#: 1 rad/s it leaves rk4/rkmk4 4e-9 rad/s off after 100 s of tumbling
+#: (bench/dynamics.py); the error scales as (|w| h)^4. ``dopri5`` has no
+#: largest step by default.
 DEFAULT_STEP = 0.01
 #: How torque samples ``(t_tau, tau)`` are held between their times.
 TORQUE_HOLDS = ("zoh", "linear")
@@ -84,10 +85,6 @@ def _matvec(M, v):
     (a, b, c), (d, e, f), (g, h, i) = M
     x, y, z = v
     return (a * x + b * y + c * z, d * x + e * y + f * z, g * x + h * y + i * z)
-
-
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
 def _wdot(w, tau, J, Jinv):
