@@ -189,6 +189,12 @@ class Attitude(Fmi2Slave):
                           description="Number of samples held in memory",
                           getter=lambda: self._samples))
         self._real_vars = {vr: v for vr, v in self.vars.items() if isinstance(v, Real)}
+        # fast paths of set_real/get_real (the per-step calls): input slots, output slots
+        self._in_slot = {vr: k for k, name in enumerate(_INPUT_NAMES)
+                         for vr, v in self.vars.items() if v.name == name}
+        out_names = [f"q[{i}]" for i in range(1, 5)] + [f"w[{i}]" for i in range(1, 4)]
+        self._out_slot = {vr: k for k, name in enumerate(out_names)
+                          for vr, v in self.vars.items() if v.name == name}
 
     def _set_sample_t(self, v):
         self._u[_ST] = v
@@ -258,6 +264,7 @@ class Attitude(Fmi2Slave):
             self._initialized = True
             return
         self._initialized = True
+        self._samples = self._stream.samples
         try:
             if not self._take_inputs(self._start_time):
                 return
@@ -320,9 +327,7 @@ class Attitude(Fmi2Slave):
         ``now`` is the communication time the next output is for (s).
         """
         u = self._u
-        s = 0.0
-        for x in u:
-            s += x
+        s = sum(u)
         if s - s != 0.0:  # some input is NaN or inf
             for name, x in zip(_INPUT_NAMES, u):
                 if not math.isfinite(x):
@@ -337,6 +342,7 @@ class Attitude(Fmi2Slave):
                                          now=now - stream.delay)
             if warning is not None:
                 self._warn_once("sample", st, warning)
+            self._samples = stream.samples
         return True
 
     def _compute(self, t, torque):
@@ -345,7 +351,6 @@ class Attitude(Fmi2Slave):
         self._w = w
         self._extrapolating = ex
         self._ambiguous = amb
-        self._samples = self._stream.samples
 
     def do_step(self, current_time, step_size):
         try:
@@ -373,11 +378,26 @@ class Attitude(Fmi2Slave):
 
     # ------------------------------------------------------------ getters/setters
     def set_real(self, vrs, values):
-        for vr, v in zip(vrs, values):
-            try:
-                self._real_vars[vr].setter(v)
-            except Exception as exc:
-                self._bad_set(vr, v, exc)
+        try:
+            slots = self._in_slot
+            u = self._u
+            for vr, v in zip(vrs, values):
+                k = slots.get(vr)
+                if k is None:
+                    self._set_real_one(vr, v)
+                else:
+                    u[k] = v
+                    if k == _ST:
+                        self._touched = True
+        except Exception:
+            for vr, v in zip(vrs, values):
+                self._set_real_one(vr, v)
+
+    def _set_real_one(self, vr, v):
+        try:
+            self._real_vars[vr].setter(v)
+        except Exception as exc:
+            self._bad_set(vr, v, exc)
 
     def _bad_set(self, vr, v, exc):
         try:
@@ -404,8 +424,13 @@ class Attitude(Fmi2Slave):
 
     def get_real(self, vrs):
         try:
-            rv = self._real_vars
-            return [float(rv[vr].getter()) for vr in vrs]
+            slots = self._out_slot
+            y = self._q + self._w
+            out = []
+            for vr in vrs:
+                k = slots.get(vr)
+                out.append(y[k] if k is not None else float(self._real_vars[vr].getter()))
+            return out
         except Exception as exc:
             self._error(f"get_real({list(vrs)}): {type(exc).__name__}: {exc}")
             return [math.nan] * len(vrs)

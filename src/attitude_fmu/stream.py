@@ -255,9 +255,9 @@ class SampleStream:
         self._buf_t = [r[0] for r in self._buf]
         if len(self._buf) >= 2 and self.method != "propagate":
             self._itp = self._make_interpolator(self._buf, True)
-        self._seg_key = None
         self._seg = None
         self._seg_amb = False
+        self._lo, self._hi = math.inf, -math.inf  # time span of the current segment
         self._end_w = None
 
     def get_state(self) -> dict:
@@ -402,34 +402,37 @@ class SampleStream:
             pi/T (the ambiguity rule of position-only methods).
         """
         tau = t - self.delay
-        q = w = None
-        extrap = True
-        amb = False
-        if self.method != "propagate":
-            tt = self._table_t
-            if self._table is not None and tt[0] <= tau <= tt[-1]:
-                i = max(0, bisect_left(tt, tau) - 1)
-                if self._seg_key != ("table", i):
-                    self._seg = self._table.segment(i)
-                    self._seg_amb = bool(self._table.ambiguous[i])
-                    self._seg_key = ("table", i)
-                q, w = self._seg(tau)
-                extrap, amb = False, self._seg_amb
-            elif self._itp is not None and self._buf_t[0] <= tau <= self._buf_t[-1]:
-                i = max(0, bisect_left(self._buf_t, tau) - 1)
-                if self._seg_key != ("buf", i):
-                    self._seg = self._itp.segment(i)
-                    self._seg_amb = bool(self._itp.ambiguous[i])
-                    self._seg_key = ("buf", i)
-                q, w = self._seg(tau)
-                extrap, amb = False, self._seg_amb
-        if q is None:
-            q, w = self._propagate(tau, torque)
+        if self._lo < tau <= self._hi:  # fast path: still in the current segment
+            q, w = self._seg(tau)
+            extrap, amb = False, self._seg_amb
+        else:
+            q = w = None
+            extrap = True
+            amb = False
+            if self.method != "propagate":
+                tt = self._table_t
+                if self._table is not None and tt[0] <= tau <= tt[-1]:
+                    self._select(self._table, tt, max(0, bisect_left(tt, tau) - 1))
+                elif self._itp is not None and self._buf_t[0] <= tau <= self._buf_t[-1]:
+                    self._select(self._itp, self._buf_t, max(0, bisect_left(self._buf_t, tau) - 1))
+                else:
+                    self._lo, self._hi = math.inf, -math.inf
+                if self._lo <= tau <= self._hi:
+                    q, w = self._seg(tau)
+                    extrap, amb = False, self._seg_amb
+            if q is None:
+                q, w = self._propagate(tau, torque)
         lq = self._last_q
         if lq is not None and lq[0] * q[0] + lq[1] * q[1] + lq[2] * q[2] + lq[3] * q[3] < 0.0:
             q = (-q[0], -q[1], -q[2], -q[3])
         self._last_q = q
         return q, w, extrap, amb
+
+    def _select(self, itp, times, i):
+        """Make interval ``i`` of ``itp`` (sample times ``times``) the current segment."""
+        self._seg = itp.segment(i)
+        self._seg_amb = bool(itp.ambiguous[i])
+        self._lo, self._hi = times[i], times[i + 1]
 
     def _anchor(self, tau):
         """Newest held sample at or before ``tau`` as ``(t, q, w)``, or None."""
