@@ -271,8 +271,12 @@ def test_validate_a_file_that_is_not_an_fmu(tmp_path):
 
 
 @needs_fmu
-def test_simulate_a_table(built_fmu, tmp_path):
+@pytest.mark.parametrize("fmt", ["aem", "csv"])
+def test_simulate_a_table(built_fmu, tmp_path, fmt):
     src = write_motion_aem(tmp_path / "m.aem")
+    if fmt == "csv":  # the FMU's `table` parameter takes both formats
+        from attitude_fmu.tables import write_table
+        src = write_table(read_table(src), tmp_path / "m.csv")
     out = tmp_path / "res.csv"
     proc = run("simulate", "--fmu", built_fmu, "--table", src, "--method", "hermite",
                "--stop", 19.5, "--step", 0.05, "--quiet", "-o", out)
@@ -315,6 +319,22 @@ def test_simulate_a_malformed_table_is_one_line(built_fmu, tmp_path):
                "-o", tmp_path / "r.csv")
     line = next(i for i, ln in enumerate(text.splitlines(), 1) if "WHATEVER" in ln)
     assert_one_line_error(proc, f"line {line}", "ATTITUDE_TYPE")
+
+
+@needs_fmu
+def test_simulate_hermite_on_a_position_only_table_is_refused(built_fmu, tmp_path):
+    src = write_motion_aem(tmp_path / "m.aem", rates=False)
+    proc = run("simulate", "--fmu", built_fmu, "--table", src, "--method", "hermite",
+               "--stop", 1, "--step", 0.1, "-o", tmp_path / "r.csv")
+    assert_one_line_error(proc, "needs body rates")
+
+
+@needs_fmu
+def test_simulate_reports_a_refused_step(built_fmu, tmp_path):
+    src = write_motion_aem(tmp_path / "m.aem")
+    proc = run("simulate", "--fmu", built_fmu, "--table", src, "--method", "propagate",
+               "--param", "J[1,1]=-1", "--stop", 1, "--step", 0.1, "-o", tmp_path / "r.csv")
+    assert_one_line_error(proc, "refused a step")
 
 
 @needs_fmu

@@ -218,7 +218,11 @@ def cmd_simulate(args) -> int:
             raise CommandError(f"{p}: no such file (given to {opt})")
     if args.table is not None:  # a bad table fails here, with its line number
         from .tables import read_table
-        read_table(args.table)
+        tab = read_table(args.table)
+        needs = _needs_rates(args.method, args.timing)
+        if needs and tab.w is None:
+            raise CommandError(f"{args.table}: {needs} needs body rates and the table has none; "
+                               "use slerp, linear, squad or polynomial, or a table with rates")
     params = _parse_params(args.param)
     if args.degree is not None:
         params["degree"] = args.degree
@@ -230,8 +234,27 @@ def cmd_simulate(args) -> int:
                             stop=args.stop, step=args.step, parameters=params or None,
                             progress=not args.quiet)
     path = write_result_csv(result, args.output)
+    end = float(result["time"][-1]) if len(result) else float("nan")
+    if not end >= args.stop - 0.5 * args.step:
+        raise CommandError(f"the FMU refused a step at t = {end:g} s, before --stop {args.stop:g} s "
+                           "(check the parameters; fmpy with debug_logging=True shows the FMU's "
+                           f"message); partial result in {path}")
     print(f"{path}: {len(result)} rows")
     return 0
+
+
+def _needs_rates(method, timing):
+    """A phrase naming what needs rates, or '' (from the interpolation registry)."""
+    try:
+        from .interpolation import METHODS as registry
+        needs = registry[method].needs_rates
+    except (ImportError, KeyError):  # pragma: no cover
+        needs = method in ("hermite", "propagate")
+    if needs:
+        return f"method {method}"
+    if method == "slerp" and timing == "rates":
+        return "slerp with timing rates"
+    return ""
 
 
 def write_result_csv(result, path) -> Path:
