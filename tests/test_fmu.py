@@ -221,6 +221,38 @@ def test_propagate_from_rest_with_constant_torque_matches_closed_form(fmu):
     assert res["extrapolating"].all()
 
 
+def _spin_inputs(spin, n=12):
+    t = PERIOD * np.arange(n)
+    q = np.stack([0 * t, 0 * t, np.sin(spin * t / 2), np.cos(spin * t / 2)], axis=-1)
+    w = np.tile([0.0, 0.0, spin], (t.size, 1))
+    return sample_inputs(t, q, w, ahead=1)
+
+
+def test_ambiguous_flags_intervals_faster_than_pi_per_sample(fmu):
+    # 30 rad/s about body z at 10 Hz: 3 rad per interval, beyond the 0.9 pi
+    # the short way of positions alone can vouch for: slerp flags it
+    res = simulate(fmu, inputs=_spin_inputs(30.0), method="slerp", stop=1.0, step=COARSE,
+                   progress=False)
+    assert res["ambiguous"][1:].all()
+    # 40 rad/s: 4 rad per interval (> pi). Positions alone alias it to the
+    # 2.28 rad short way, the wrong way round; with the rates hermite flags
+    # the interval (|w| T > pi) and follows the true spin
+    spin = 40.0
+    runs = {m: simulate(fmu, inputs=_spin_inputs(spin), method=m, stop=1.0, step=COARSE,
+                        progress=False) for m in ("slerp", "hermite")}
+    assert runs["hermite"]["ambiguous"][1:].all()
+    tt = runs["hermite"]["time"]
+    truth = np.stack([0 * tt, 0 * tt, np.sin(spin * tt / 2), np.cos(spin * tt / 2)], axis=-1)
+    # right branch; a cubic in the components at 4 rad per interval is good to
+    # ~1e-2 rad (the library's accuracy there; the wrong way round is ~2 rad off)
+    assert att_angle(quats(runs["hermite"]), truth).max() < 2e-2
+    assert att_angle(quats(runs["slerp"]), truth).max() > 1.0
+    # the coning motion (|w| T ~ 0.2 rad) is never flagged
+    ts = sample_times(1.0)
+    slow = lookahead_run(fmu, (ts, *spin_coning(ts, spin=SPIN)), "slerp", step=COARSE, stop=1.0)
+    assert not slow["ambiguous"].any()
+
+
 # ---------------------------------------------------------------- other hosts
 @pytest.mark.parametrize("host", ["host_libcosim", "host_ecos"])
 def test_libcosim_and_ecos_give_the_fmpy_outputs(fmu, samples, host, tmp_path):
