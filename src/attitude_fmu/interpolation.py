@@ -83,6 +83,18 @@ _IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
 # --------------------------------------------------------------------------
 # Small numpy helpers on quaternion arrays (..., 4)
 
+def _mulq(p, q):
+    """Hamilton product (the arithmetic of :func:`quaternion.multiply`, without its axis moves)."""
+    px, py, pz, pw = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
+    qx, qy, qz, qw = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
+    out[..., 0] = pw * qx + px * qw + py * qz - pz * qy
+    out[..., 1] = pw * qy - px * qz + py * qw + pz * qx
+    out[..., 2] = pw * qz + px * qy - py * qx + pz * qw
+    out[..., 3] = pw * qw - px * qx - py * qy - pz * qz
+    return out
+
+
 def _conv(a, b):
     """Coefficients of the quaternion product of two polynomials.
 
@@ -92,7 +104,7 @@ def _conv(a, b):
     nb = b.shape[1]
     out = np.zeros((K, na + nb - 1, 4))
     for i in range(na):
-        out[:, i:i + nb] += Q.multiply(a[:, i:i + 1], b)
+        out[:, i:i + nb] += _mulq(a[:, i:i + 1], b)
     return out
 
 
@@ -208,7 +220,7 @@ def _branches(q, w, t):
         The pi/T rule.
     """
     T = np.diff(t)
-    d = Q.multiply(Q.conjugate(q[:-1]), q[1:])
+    d = _mulq(Q.conjugate(q[:-1]), q[1:])
     v = d[:, :3]
     s = np.sqrt(np.einsum("ij,ij->i", v, v))
     c = d[:, 3]
@@ -221,8 +233,8 @@ def _branches(q, w, t):
         ambiguous |= np.maximum(wn[:-1], wn[1:]) * T > math.pi
         # the sign of q_{i+1}: where the attitudes coasted half a step from
         # both ends meet; the turns: from the mean of the end rates
-        m1 = Q.multiply(q[:-1], Q.exp(0.25 * T[:, None] * w[:-1]))
-        m2 = Q.multiply(q[1:], Q.exp(-0.25 * T[:, None] * w[1:]))
+        m1 = _mulq(q[:-1], Q.exp(0.25 * T[:, None] * w[:-1]))
+        m2 = _mulq(q[1:], Q.exp(-0.25 * T[:, None] * w[1:]))
         sign = np.where(np.einsum("ij,ij->i", m1, m2) < 0.0, -1.0, 1.0)
         phi, flip = _nearest_branch(d, 0.5 * T[:, None] * (w[:-1] + w[1:]), sign)
     signs = np.concatenate([[1.0], np.cumprod(np.where(flip, -1.0, 1.0))])
@@ -251,14 +263,14 @@ class _Form:
         self.normalize = normalize
         self.timing = timing
         th = 0.5 * np.sqrt(np.einsum("ij,ij->i", phi, phi))
-        PA = p if A is None else Q.multiply(A[:, None, :], p)
+        PA = p if A is None else _mulq(A[:, None, :], p)
         self.PA = np.ascontiguousarray(PA.transpose(1, 2, 0))
         if np.any(th > 0.0):
             e = phi / np.where(th > 0.0, 2.0 * th, 1.0)[:, None]
-            B = Q.multiply(A, _pure(e))
-            self.PB = np.ascontiguousarray(Q.multiply(B[:, None, :], p).transpose(1, 2, 0))
+            B = _mulq(A, _pure(e))
+            self.PB = np.ascontiguousarray(_mulq(B[:, None, :], p).transpose(1, 2, 0))
             self.theta = th
-            V1 = _conv(Q.conjugate(p), Q.multiply(_pure(phi)[:, None, :], p))[..., :3]
+            V1 = _conv(Q.conjugate(p), _mulq(_pure(phi)[:, None, :], p))[..., :3]
             self.V1 = np.ascontiguousarray(V1.transpose(1, 2, 0))
         else:
             self.PB = self.theta = self.V1 = None
@@ -414,17 +426,21 @@ def _residuals(t, Qc, w, A, phi, iv, win):
     ``r_j = exp(-u_j phi/2) (x) A* (x) q_j`` and
     ``dr/du = 1/2 (r (x) [T w_j, 0] - [phi, 0] (x) r)``; with ``A = 1`` and
     ``phi = 0`` (the design's verbatim form) simply ``r_j = q_j``,
-    ``dr/du = T q_j'``.
+    ``dr/du = T q_j'`` (pass ``A = None`` for that everywhere).
     """
     T = t[iv + 1] - t[iv]
     u = (t[win] - t[iv, None]) / T[:, None]
+    if A is None:
+        r = Qc[win]
+        dr = None if w is None else 0.5 * _mulq(r, _pure(T[:, None, None] * w[win]))
+        return u, r, dr
     ph = phi[iv]
     E = Q.exp(-0.5 * u[..., None] * ph[:, None, :])
-    r = Q.multiply(E, Q.multiply(Q.conjugate(A[iv])[:, None, :], Qc[win]))
+    r = _mulq(E, _mulq(Q.conjugate(A[iv])[:, None, :], Qc[win]))
     dr = None
     if w is not None:
-        dr = 0.5 * (Q.multiply(r, _pure(T[:, None, None] * w[win]))
-                    - Q.multiply(_pure(ph)[:, None, :], r))
+        dr = 0.5 * (_mulq(r, _pure(T[:, None, None] * w[win]))
+                    - _mulq(_pure(ph)[:, None, :], r))
     return u, r, dr
 
 
@@ -477,10 +493,10 @@ class _Squad:
             Om[1:-1] = (Tb * vel[:-1] + Ta * vel[1:]) / (Ta + Tb)
         L0 = 0.25 * (T[:, None] * Om[:-1] - phi)     # log(q_i* a_i)
         L1 = 0.25 * (phi - T[:, None] * Om[1:])      # log(q_{i+1}* b_{i+1})
-        a = Q.multiply(Qc[:-1], Q.exp(L0))
-        b = Q.multiply(Qc[1:], Q.exp(L1))
+        a = _mulq(Qc[:-1], Q.exp(L0))
+        b = _mulq(Qc[1:], Q.exp(L1))
         # psi: rotation a -> b on the branch nearest phi (b* a differs from phi by little)
-        psi, _ = _nearest_branch(Q.multiply(Q.conjugate(a), b), phi, np.ones(N - 1))
+        psi, _ = _nearest_branch(_mulq(Q.conjugate(a), b), phi, np.ones(N - 1))
         self.t0 = t[:-1]
         self.T = T
         self.A = Qc[:-1].T.copy()
@@ -598,7 +614,7 @@ class _CoastSegment:
 
 def _coast(q0, w0, dt):
     """numpy twin of :class:`_CoastSegment`: q (M, 4), w (M, 3)."""
-    qq = Q.multiply(q0, Q.exp(0.5 * dt[:, None] * w0))
+    qq = _mulq(q0, Q.exp(0.5 * dt[:, None] * w0))
     return qq, np.broadcast_to(w0, (len(dt), 3)).copy()
 
 
@@ -852,7 +868,7 @@ class Interpolator:
                              f"{', '.join(TIMINGS)}, or a callable f(u) with f(0)=0, f(1)=1.")
         # p = 1, corrected by a tiny linear term where phi could not join the
         # samples exactly (rotations within 1e-4 rad of whole turns).
-        end = Q.multiply(Q.exp(-0.5 * phi), Q.multiply(Q.conjugate(A), Qc[1:]))
+        end = _mulq(Q.exp(-0.5 * phi), _mulq(Q.conjugate(A), Qc[1:]))
         if np.max(np.abs(end - _IDENTITY)) > 1e-13:
             p = np.stack([np.broadcast_to(_IDENTITY, (K, 4)), end - _IDENTITY], axis=1)
         else:
@@ -882,8 +898,12 @@ class Interpolator:
             mean = np.sqrt(np.einsum("ij,ij->i", phi, phi)) > MEAN_RATE_AUTO_ANGLE
         else:
             mean = np.full(N - 1, bool(self.mean_rate))
-        A = np.where(mean[:, None], Qc[:-1], _IDENTITY)
-        phi = np.where(mean[:, None], phi, 0.0)
+        if mean.any():
+            A = np.where(mean[:, None], Qc[:-1], _IDENTITY)
+            phi = np.where(mean[:, None], phi, 0.0)
+        else:       # the design's verbatim form everywhere
+            A = None
+            phi = np.zeros_like(phi)
         p = np.zeros((N - 1, degree + 1, 4))
         for iv, win in _windows(N, int(m)):
             mg = win.shape[1]

@@ -1,0 +1,128 @@
+"""Throughput of the batch interpolators against scipy's Slerp, and the per-step float path, in one run.
+
+    .venv/bin/python bench/interpolation.py            # 1,000,000 queries, best of 5
+    .venv/bin/python bench/interpolation.py --quick    # 200,000 queries, best of 3
+
+Data: the coning motion of tests/test_interpolation.py (a spin about body z
+coning about reference z), 10,001 samples 0.1 s apart, with rates; queries
+uniformly random over the span and sorted (as a simulation asks for them).
+
+Batch: wall time of ``Interpolator(...)(t_query)`` (attitude AND rate) per
+method, and of scipy's ``Slerp(t, Rotation)(t_query).as_quat()`` (attitude
+only) on the same data in the same run; the figure is the throughput ratio
+(scipy time / our time). The budget of docs/benchmarks.md: >= 5x for
+hermite, slerp and polynomial degree 7.
+
+Per step: one ``segment(i)(t)`` call (plain floats), against an empty Python
+function call and one ``_scalar.qmul`` measured in the same run; and the
+construction of a 10-sample Interpolator plus its ``segment`` (what the FMU
+does when a sample arrives), against scipy's ``Slerp`` built on the same 10
+samples.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import timeit
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
+from test_interpolation import coning  # noqa: E402
+
+from attitude_fmu import _scalar  # noqa: E402
+from attitude_fmu.interpolation import Interpolator  # noqa: E402
+
+BUDGET = 5.0
+
+BATCH = [
+    ("hermite", {}, True, True),
+    ("slerp", {}, False, True),
+    ("polynomial", {"degree": 7}, True, True),
+    ("linear", {}, False, False),
+    ("slerp", {"timing": "rates"}, True, False),
+    ("polynomial", {"degree": 7}, False, False),
+    ("hermite", {"mean_rate": True}, True, False),
+    ("polynomial", {"degree": 11}, True, False),
+    ("squad", {}, False, False),
+]
+
+
+def best(f, repeat):
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        f()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def label(method, opts, rates):
+    s = method + "".join(f" {k}={v}" for k, v in opts.items())
+    return s + (" (w)" if rates else "")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args(argv)
+    M = 200_000 if args.quick else 1_000_000
+    repeat = 3 if args.quick else 5
+
+    t = np.linspace(0.0, 1000.0, 10_001)
+    q, w = coning(t)
+    tq = np.sort(np.random.default_rng(0).uniform(t[0], t[-1], M))
+
+    slerp = Slerp(t, Rotation.from_quat(q))
+    anchor = best(lambda: slerp(tq).as_quat(), repeat)
+    print(f"{M:,} queries, {t.size:,} samples; anchor scipy Slerp: {anchor * 1e3:.1f} ms "
+          f"({M / anchor / 1e6:.2f} M/s)\n")
+    print(f"| method | ms | M queries/s | x scipy Slerp | budget |")
+    print(f"|---|---:|---:|---:|---|")
+    failed = False
+    for method, opts, rates, budgeted in BATCH:
+        itp = Interpolator(t, q, w if rates else None, method, **opts)
+        dt = best(lambda: itp(tq), repeat)
+        ratio = anchor / dt
+        mark = ""
+        if budgeted:
+            mark = "ok" if ratio >= BUDGET else f"BELOW {BUDGET:g}x"
+            failed |= ratio < BUDGET
+        print(f"| {label(method, opts, rates)} | {dt * 1e3:.1f} | {M / dt / 1e6:.2f} | {ratio:.2f} | {mark} |")
+
+    # ---- per step
+    n = 20_000 if args.quick else 100_000
+    t10, q10, w10 = t[:10], q[:10], w[:10]
+
+    def empty(x):
+        return x
+    a = (0.1, 0.2, 0.3, 0.9)
+    t_empty = min(timeit.repeat(lambda: empty(1.0), number=n, repeat=3)) / n
+    t_qmul = min(timeit.repeat(lambda: _scalar.qmul(a, a), number=n, repeat=3)) / n
+    print(f"\nPer step (plain floats): anchors empty call {t_empty * 1e6:.2f} us, "
+          f"_scalar.qmul {t_qmul * 1e6:.2f} us\n")
+    print("| method | segment(i)(t) us | x empty call | x qmul | build 10 + segment us | x scipy Slerp(10) build |")
+    print("|---|---:|---:|---:|---:|---:|")
+    nb = max(200, n // 100)
+    t_scipy_build = min(timeit.repeat(lambda: Slerp(t10, Rotation.from_quat(q10)), number=nb, repeat=3)) / nb
+    for method, opts, rates, _ in BATCH:
+        if method == "polynomial" and opts.get("degree", 7) > 7:
+            continue
+        ww = w10 if rates else None
+        seg = Interpolator(t10, q10, ww, method, **opts).segment(4)
+        x = 0.5 * (t10[4] + t10[5])
+        t_seg = min(timeit.repeat(lambda: seg(x), number=n, repeat=3)) / n
+        t_build = min(timeit.repeat(lambda: Interpolator(t10, q10, ww, method, **opts).segment(4),
+                                    number=nb, repeat=3)) / nb
+        print(f"| {label(method, opts, rates)} | {t_seg * 1e6:.2f} | {t_seg / t_empty:.0f} | "
+              f"{t_seg / t_qmul:.1f} | {t_build * 1e6:.0f} | {t_build / t_scipy_build:.1f} |")
+    print(f"\n(scipy Slerp on 10 samples builds in {t_scipy_build * 1e6:.0f} us)")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
