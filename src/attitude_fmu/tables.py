@@ -36,7 +36,7 @@ from . import quaternion as Q
 from ._checks import as_array, as_times
 
 __all__ = ["AttitudeTable", "SegmentedInterpolator", "read_table", "write_table",
-           "read_csv", "write_csv", "read_aem", "write_aem"]
+           "read_csv", "write_csv", "read_aem", "write_aem", "identity_metadata"]
 
 
 # ---------------------------------------------------------------------------
@@ -114,6 +114,8 @@ class AttitudeTable:
         if span is None:
             span = (float(self.t[0]), float(self.t[-1])) if n else (0.0, 0.0)
         self.span = (float(span[0]), float(span[1]))
+        if not self.span[0] <= self.span[1]:
+            raise ValueError(f"Expected `span` to be (start, stop) with start <= stop, got {span!r}.")
 
     @property
     def segments(self) -> list:
@@ -436,6 +438,23 @@ def read_csv(path, *, scalar_first=False) -> AttitudeTable:
     ``w[1]``.., ``wx``..), body rates in rad/s, then any other columns
     (kept in ``columns``). A column named ``segment`` (integers) splits the
     table into segments. A file without a header must have 5 or 8 columns.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The CSV file (comma separated, parsed with the :mod:`csv` module).
+    scalar_first : bool
+        The quaternion columns are ``w x y z`` (converted to ``x y z w``).
+
+    Returns
+    -------
+    AttitudeTable
+
+    Raises
+    ------
+    ValueError
+        A malformed row or header, naming the file, the line and what was
+        expected.
     """
     path = Path(path)
     meta: dict = {}
@@ -552,6 +571,17 @@ def write_csv(table: AttitudeTable, path, *, scalar_first=False) -> Path:
     the same float64 (a lossless round trip). A multi-segment table gets a
     ``segment`` column. ``scalar_first`` writes ``[w, x, y, z]`` (header
     ``t, q0, q1, q2, q3``; read it back with ``scalar_first=True``).
+
+    Parameters
+    ----------
+    table : AttitudeTable
+    path : str or path-like
+    scalar_first : bool
+
+    Returns
+    -------
+    Path
+        ``path``.
     """
     path = Path(path)
     segs = table.segments
@@ -784,6 +814,26 @@ def read_aem(path, *, body_frame=None) -> AttitudeTable:
     ``USEABLE_START_TIME``/``USEABLE_STOP_TIME`` become each segment's
     ``span`` (interpolation is offered only inside it); samples outside it
     are kept (they serve interpolation near the edges).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The KVN file.
+    body_frame : str, optional
+        Which of ``REF_FRAME_A`` / ``REF_FRAME_B`` (by name, or those two
+        words) is the body, when the names do not tell.
+
+    Returns
+    -------
+    AttitudeTable
+        One segment per META/DATA block (``table.segments``); ``metadata``
+        holds the header and the first segment's keywords, ``COMMENT`` lines
+        (a list), and the derived ``body_frame`` / ``reference_frame``.
+
+    Raises
+    ------
+    ValueError
+        A malformed file, naming it, the line and what was expected.
     """
     path = Path(path)
     with open(path, "r", encoding="utf-8") as f:
@@ -1128,7 +1178,25 @@ def write_aem(table: AttitudeTable, path, *, version="2.0", originator=None,
     back the same float64 times; a table without an epoch is written from
     ``2000-01-01T12:00:00`` (noted in a COMMENT). Frame and object names
     default to the table's metadata, else ``EME2000`` / ``SC_BODY_1`` /
-    ``UNKNOWN``.
+    ``UNKNOWN``. Extra ``columns`` have no place in an AEM and are not written.
+
+    Parameters
+    ----------
+    table : AttitudeTable
+    path : str or path-like
+    version : {"2.0", "1.0"}
+        AEM version (CCSDS 504.0-B-2 or 504.0-B-1).
+    originator, object_name, object_id : str, optional
+        ``ORIGINATOR``, ``OBJECT_NAME``, ``OBJECT_ID``.
+    reference_frame, body_frame : str, optional
+        ``REF_FRAME_A`` and ``REF_FRAME_B``.
+    time_system : str, optional
+        ``TIME_SYSTEM`` of ``table.epoch`` (default: the table's, else UTC).
+
+    Returns
+    -------
+    Path
+        ``path``.
     """
     path = Path(path)
     v = str(version)
