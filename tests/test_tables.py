@@ -679,3 +679,17 @@ def test_format_is_chosen_from_content(tmp_path):
         write_table(read_table(p), tmp_path / "x.json")
     with pytest.raises(FileNotFoundError):
         read_table(tmp_path / "missing.csv")
+
+
+def test_csv_from_a_spreadsheet_bom_and_crlf(tmp_path):
+    p = tmp_path / "excel.csv"
+    p.write_bytes(b"\xef\xbb\xbft,q1,q2,q3,q4\r\n0,0,0,0,1\r\n1,0,0,1,0\r\n")
+    tab = read_table(p)
+    assert_array_equal(tab.t, [0.0, 1.0])
+    assert_array_equal(tab.q[1], [0.0, 0.0, 1.0, 0.0])
+
+
+def test_csv_with_another_delimiter_says_so(tmp_path):
+    p = write(tmp_path, "t;q1;q2;q3;q4\n0;0;0;0;1\n", "semi.csv")
+    with pytest.raises(ValueError, match="line 1: .*separated by commas"):
+        read_table(p)

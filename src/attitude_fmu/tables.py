@@ -462,7 +462,7 @@ def read_csv(path, *, scalar_first=False) -> AttitudeTable:
     header = None
     rows: list = []
     lines: list = []
-    with open(path, newline="", encoding="utf-8") as f:
+    with open(path, newline="", encoding="utf-8-sig") as f:  # -sig: spreadsheet exports' BOM
         # Comments are handled before the csv module sees the line; the
         # reader is fed one physical line at a time so line numbers are exact.
         for lineno, raw in enumerate(f, start=1):
@@ -501,8 +501,9 @@ def read_csv(path, *, scalar_first=False) -> AttitudeTable:
     names = [_norm_name(h) for h in header]
     where = f"line {header_line}" if header_line else "header"
     if len(names) < 5:
+        hint = " (values must be separated by commas)" if len(names) == 1 else ""
         raise ValueError(f"{path}, {where}: expected at least 5 columns (t, q1, q2, q3, q4), "
-                         f"got {len(names)}: {header}.")
+                         f"got {len(names)}: {header}{hint}.")
     if names[0] not in _TIME_NAMES:
         raise ValueError(f"{path}, {where}: expected the first column to be the time "
                          f"('t' or 'time', s), got {header[0]!r}.")
@@ -836,7 +837,7 @@ def read_aem(path, *, body_frame=None) -> AttitudeTable:
         A malformed file, naming it, the line and what was expected.
     """
     path = Path(path)
-    with open(path, "r", encoding="utf-8") as f:
+    with open(path, "r", encoding="utf-8-sig") as f:
         raw_lines = f.read().splitlines()
     first = next((l.strip() for l in raw_lines if l.strip()), "")
     if first.startswith("<"):
