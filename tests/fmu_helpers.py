@@ -21,12 +21,17 @@ OUT_NAMES = ["q[1]", "q[2]", "q[3]", "q[4]", "w[1]", "w[2]", "w[3]"]
 
 
 def att_angle(qa, qb):
-    """Sign-invariant angle (rad) between attitudes, shape (..., 4) -> (...)."""
+    """Sign-invariant rotation angle (rad) between attitudes, shape (..., 4) -> (...).
+
+    ``|qa - qb| = 2 sin(theta/4)`` and ``|qa + qb| = 2 cos(theta/4)`` for a
+    rotation ``theta`` between them, so ``theta = 4 atan2(|qa -+ qb|)`` with
+    the sign that makes it the short way: stable for tiny and large angles.
+    """
     qa = np.asarray(qa, dtype=float)
     qb = np.asarray(qb, dtype=float)
-    d = np.abs(np.sum(qa * qb, axis=-1))
-    s = np.linalg.norm(qa - np.sign(np.sum(qa * qb, axis=-1))[..., None] * qb, axis=-1)
-    return 2.0 * np.arctan2(0.5 * s, np.sqrt(np.maximum(0.0, 1.0 - 0.25 * s * s))) * (d >= 0)
+    minus = np.linalg.norm(qa - qb, axis=-1)
+    plus = np.linalg.norm(qa + qb, axis=-1)
+    return 4.0 * np.arctan2(np.minimum(minus, plus), np.maximum(minus, plus))
 
 
 def quats(res):

@@ -38,7 +38,9 @@ ACCURACY = {
     "hermite": (3e-7, 5e-6),
     "polynomial": (3e-7, 5e-6),
 }
-ROUNDING = 1e-12      # rad, slack of the per-step rotation bound (float rounding)
+# rad, slack of the per-step bound |w| dt: rounding, and |w| peaking inside a
+# step rather than at its ends (O(|d2w/dt2| dt^3) ~ 1e-9 * 1e-3; 2e-13 measured)
+ROUNDING = 1e-12
 CONTINUITY = 1e-9     # rad/s, largest rate jump at a sample time allowed for hermite
 SAME = 1e-15          # table run vs streamed run (absolute, unit quaternion / rad/s)
 HOSTS = 1e-12         # libcosimpy / ecospy vs fmpy (absolute)
@@ -124,9 +126,7 @@ def test_streamed_lookahead_matches_truth(fmu, samples, method):
     step_angle = att_angle(q[1:], q[:-1])
     dt = np.diff(res["time"])
     wmax = np.maximum(np.linalg.norm(w[1:], axis=1), np.linalg.norm(w[:-1], axis=1))
-    # the rate is piecewise smooth: between two outputs it stays within
-    # |dw/dt| dt of its ends (|dw/dt| <= ~1.5 rad/s^2 here, 10 for slack)
-    assert np.all(step_angle <= (wmax + 10.0 * dt) * dt + ROUNDING)
+    assert np.all(step_angle <= wmax * dt + ROUNDING)
     # the output quaternion is sign-continuous and unit
     assert np.all(np.sum(q[1:] * q[:-1], axis=1) > 0.0)
     assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-15 * 4)
