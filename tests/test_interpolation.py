@@ -411,3 +411,101 @@ def test_non_unit_quaternions_are_normalized(samples):
     a, _ = interpolate(t, q * 1.0005, t[:3] + 0.1, w)
     b, _ = interpolate(t, q, t[:3] + 0.1, w)
     assert_allclose(a, b, atol=1e-15 * 4)
+
+
+# ---------------------------------------------------------------------------
+# Dynamics: method "propagate" and extrapolation with inertia
+
+PROPAGATION = 1e-8           # rad, rad/s: rkmk4 at the default 0.01 s step over <= 5 s
+
+
+def free_body():
+    """The coning truth is a torque-free axisymmetric body: alpha = H_ref / I1 about
+    reference z, beta = (1/I3 - 1/I1) H3 e3 about body z, H3 = |H| cos(tilt),
+    so I1 / I3 = 1 + (beta / alpha) / cos(tilt)."""
+    a, b, tilt = 0.35, 1.1, 0.4
+    r = 1.0 + (b / a) / math.cos(tilt)
+    return np.diag([r, r, 1.0])
+
+
+def test_propagate_follows_the_free_body():
+    t = np.arange(0.0, 10.0 + 1e-9, 0.5)
+    q, w = coning(t)
+    itp = Interpolator(t, q, w, "propagate", inertia=free_body(), extrapolate=True)
+    tq = np.linspace(-2.0, 14.0, 401)
+    qo, wo = itp(tq)
+    qt, wt = coning(tq)
+    assert np.max(Q.angle_between(qo, qt)) < PROPAGATION
+    assert_allclose(wo, wt, atol=PROPAGATION)
+    # the samples themselves
+    qs, ws = itp(t)
+    assert np.max(Q.angle_between(qs, q)) < SAMPLE_ANGLE
+    assert_allclose(ws, w, atol=SAMPLE_RATE)
+    # rate = derivative of the attitude (to the integrator's accuracy)
+    h = 1e-6
+    tm = 0.5 * (t[:-1] + t[1:]) + 0.003
+    qa, wa = itp(tm)
+    wd = Q.rate_from_derivative(qa, (itp(tm + h)[0] - itp(tm - h)[0]) / (2 * h))
+    assert_allclose(wd, wa, atol=KINEMATIC)
+
+
+def test_propagate_segments_match_batch():
+    t = np.arange(0.0, 4.0 + 1e-9, 0.5)
+    q, w = coning(t)
+    itp = Interpolator(t, q, w, "propagate", inertia=free_body(), torque=[0.01, 0.0, -0.02],
+                       step=0.03, extrapolate=True)
+    tq = np.linspace(-0.7, 5.3, 97)
+    qo, wo = itp(tq)
+    N = t.size
+    for k, x in enumerate(tq):
+        if x >= t[-1]:
+            seg = itp.segment(N - 1)
+        elif x < t[0]:
+            seg = itp.extrapolation_segment("before")
+        else:
+            seg = itp.segment(int(np.searchsorted(t, x, side="right") - 1))
+        qs, ws = seg(float(x))
+        assert_allclose(qs, qo[k], atol=0.0)
+        assert_allclose(ws, wo[k], atol=0.0)
+    # a segment stepped forward (the FMU's use) gives what a fresh one gives
+    seg = itp.segment(N - 1)
+    for x in np.arange(t[-1], t[-1] + 0.2, 0.001):
+        assert seg(float(x)) == itp.extrapolation_segment()(float(x))
+
+
+def test_propagate_with_torque_matches_dynamics():
+    """Between samples, the attitude is dynamics.propagate from the sample (same steps)."""
+    from attitude_fmu.dynamics import propagate
+    t = np.array([0.0, 1.0, 2.0])
+    q, w = coning(t)
+    J = free_body()
+    tau = np.array([0.02, -0.01, 0.005])
+    itp = Interpolator(t, q, w, "propagate", inertia=J, torque=tau, step=0.01)
+    tq = np.array([1.0, 1.25, 1.5, 1.99])
+    qp, wp = propagate(itp.q[1], w[1], tq, J, torque=tau, step=0.01)
+    qo, wo = itp(tq)
+    assert np.max(Q.angle_between(qo, qp)) < 1e-13
+    assert_allclose(wo, wp, atol=1e-13)
+
+
+def test_dynamic_extrapolation_beats_coasting():
+    t = np.arange(0.0, 10.0 + 1e-9, 0.5)
+    q, w = coning(t)
+    tq = np.array([11.0, 13.0, 15.0])
+    qt, _ = coning(tq)
+    dyn = Interpolator(t, q, w, "hermite", inertia=free_body(), extrapolate=True)(tq)[0]
+    coast = Interpolator(t, q, w, "hermite", extrapolate=True)(tq)[0]
+    assert np.max(Q.angle_between(dyn, qt)) < PROPAGATION
+    assert np.max(Q.angle_between(coast, qt)) > 0.1
+
+
+def test_dynamics_errors(samples):
+    t, q, w = samples
+    with pytest.raises(ValueError, match="`inertia` must be positive definite"):
+        Interpolator(t, q, w, "propagate", inertia=[[1, 0, 0], [0, -1, 0], [0, 0, 1]])
+    with pytest.raises(ValueError, match=r"Expected `torque` to have shape \(3,\)"):
+        Interpolator(t, q, w, "propagate", inertia=[1, 2, 2], torque=[1, 2])
+    with pytest.raises(ValueError, match="`step` must be a positive time"):
+        Interpolator(t, q, w, "propagate", inertia=[1, 2, 2], step=-0.1)
+    with pytest.raises(ValueError, match="method='propagate' needs the body rates `w`"):
+        Interpolator(t, q, None, "propagate", inertia=[1, 2, 2])

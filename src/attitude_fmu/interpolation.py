@@ -695,9 +695,11 @@ class Interpolator:
         ``"squad"``
             Shoemake's spherical quadrangle, positions only. C1, order 2.
         ``"propagate"``
-            The rigid-body dynamics integrated from sample i across interval
-            i (needs ``w`` and ``inertia``). C0 at best (jumps where a sample
-            disagrees with the propagation).
+            The rigid-body dynamics (:mod:`attitude_fmu.dynamics`, rkmk4 with
+            fixed step ``step``) integrated from sample i across interval i
+            (needs ``w`` and ``inertia``; ``torque`` constant). The attitude
+            jumps at each sample by the propagation's error (C-1); at
+            ``t[i+1]`` it is sample i+1. The rate is the integrated rate.
     timing : str or callable or (callable, callable)
         slerp's time function ``f`` (``f(0) = 0``, ``f(1) = 1``):
         ``"linear"``, ``"smoothstep"`` (3u^2-2u^3), ``"smootherstep"``
@@ -735,7 +737,9 @@ class Interpolator:
     torque : array_like, shape (3,), optional
         Constant external torque (N.m, body axes) for those.
     step : float, optional
-        Integrator step (s) for those.
+        Integrator step (s) for those (default ``dynamics.DEFAULT_STEP``,
+        0.01 s): fixed steps along ``t_i + k step`` from the sample, then one
+        partial step to the query time, the same for every query.
 
     Attributes
     ----------
@@ -814,7 +818,10 @@ class Interpolator:
         # extrapolation from both ends
         # from the curve's ends (the samples, except for least squares), at the
         # sample rates when given, else at the method's rates there
-        qe, we = self._eval_interior(np.array([t[-1], t[0]]), np.array([N - 2, 0]))
+        if method == "propagate":
+            qe = Qc[[-1, 0]]
+        else:
+            qe, we = self._eval_interior(np.array([t[-1], t[0]]), np.array([N - 2, 0]))
         if w is not None:
             we = w[[-1, 0]]
         self._ends = ((t[-1], qe[0], we[0]), (t[0], qe[1], we[1]))
@@ -961,15 +968,17 @@ class Interpolator:
         tq = as_query(t_query, t[0], t[-1], extrapolate=self.extrapolate, name="t_query")
         shape = tq.shape
         tq = tq.ravel()
-        if not self.extrapolate or (tq.size and tq.min() >= t[0] and tq.max() <= t[-1]):
+        end_is_sample = self.method == "propagate"     # interval i ends just before sample i+1
+        if not end_is_sample and (not self.extrapolate
+                                  or (tq.size and tq.min() >= t[0] and tq.max() <= t[-1])):
             qo, wo = self._eval_interior(tq)
         else:
-            inside = (tq >= t[0]) & (tq <= t[-1])
+            inside = (tq >= t[0]) & ((tq < t[-1]) if end_is_sample else (tq <= t[-1]))
             qo = np.empty((tq.size, 4))
             wo = np.empty((tq.size, 3))
             if inside.any():
                 qo[inside], wo[inside] = self._eval_interior(tq[inside])
-            for side, sel in ((0, tq > t[-1]), (1, tq < t[0])):
+            for side, sel in ((0, (tq >= t[-1]) if end_is_sample else (tq > t[-1])), (1, tq < t[0])):
                 if sel.any():
                     qo[sel], wo[sel] = self._extrapolate(side, tq[sel])
         return qo.reshape(shape + (4,)), wo.reshape(shape + (3,))
@@ -977,7 +986,7 @@ class Interpolator:
     def _extrapolate(self, side, tq):
         t0, q0, w0 = self._ends[side]
         if self.inertia is not None:
-            return _dynamics_from(q0, w0, t0, tq, self)
+            return _dynamics_states(_dynamics_segment(self, t0, q0, w0, -1.0 if side else 1.0), tq)
         return _coast(q0, w0, tq - t0)
 
     def segment(self, i):
@@ -1007,27 +1016,90 @@ class Interpolator:
             raise ValueError(f"`side` must be 'after' or 'before'; got {side!r}.")
         t0, q0, w0 = self._ends[0 if side == "after" else 1]
         if self.inertia is not None:
-            return _DynamicsSegment(float(t0), tuple(q0.tolist()), tuple(np.asarray(w0).tolist()), self)
+            return _dynamics_segment(self, t0, q0, w0, 1.0 if side == "after" else -1.0)
         return _CoastSegment(float(t0), tuple(q0.tolist()), tuple(np.asarray(w0).tolist()))
 
 
 # --------------------------------------------------------------------------
 # Dynamics (method "propagate" and dynamic extrapolation)
 
+class _DynamicsSegment:
+    """Plain-float rigid-body propagation from one state: ``seg(t) -> (q, w)`` tuples.
+
+    The mathematics (the same for the batch call): fixed steps of ``h`` (s)
+    of ``dynamics.rigid_body_step`` (rkmk4) from ``(q0, w0)`` at ``t0`` along
+    the grid ``t0 + k h`` (``t0 - k h`` for ``direction = -1``), then one
+    partial step to ``t``. The latest grid state is kept, so a caller moving
+    forward in time (an FMU stepping) pays one step per grid point passed;
+    moving back restarts from ``t0``.
+    """
+
+    __slots__ = ("t0", "q0", "w0", "h", "tau", "J", "Jinv", "direction", "_k", "_q", "_w")
+
+    def __init__(self, t0, q0, w0, h, tau, J, Jinv, direction=1.0):
+        self.t0, self.q0, self.w0, self.h, self.tau = t0, q0, w0, h, tau
+        self.J, self.Jinv, self.direction = J, Jinv, direction
+        self._k, self._q, self._w = 0, q0, w0
+
+    def __call__(self, t):
+        from .dynamics import rigid_body_step
+        hs = self.h * self.direction
+        x = (t - self.t0) / hs
+        k = int(math.floor(x)) if x > 0.0 else 0
+        if k < self._k:
+            self._k, self._q, self._w = 0, self.q0, self.w0
+        q, w = self._q, self._w
+        J, Jinv, tau = self.J, self.Jinv, self.tau
+        while self._k < k:
+            q, w = rigid_body_step(q, w, hs, tau, J, Jinv, "rkmk4")
+            self._k += 1
+        self._q, self._w = q, w
+        rest = (t - self.t0) - k * hs
+        if rest * self.direction > 0.0:
+            q, w = rigid_body_step(q, w, rest, tau, J, Jinv, "rkmk4")
+        return q, w
+
+
+def _dynamics_states(seg, tq):
+    """Batch twin of :class:`_DynamicsSegment`: the same calls, queries taken in time order."""
+    order = np.argsort(tq * seg.direction, kind="stable")
+    qo = np.empty((tq.size, 4))
+    wo = np.empty((tq.size, 3))
+    for k in order:
+        qo[k], wo[k] = seg(float(tq[k]))
+    return qo, wo
+
+
 class _Propagation:
-    """Placeholder until the dynamics module is wired in."""
+    """Method ``propagate``: interval i integrates the dynamics from sample i (C0 at best)."""
 
     def __init__(self, itp, Qc):
-        raise ValueError("method='propagate' is not available yet (needs attitude_fmu.dynamics).")
+        from .dynamics import DEFAULT_STEP, scalar_inertia
+        J, Jinv = scalar_inertia(itp.inertia)
+        tau = (0.0, 0.0, 0.0) if itp.torque is None else tuple(float(x) for x in itp.torque)
+        h = DEFAULT_STEP if itp.step is None else itp.step
+        t, w = itp.t, itp.w
+        self._args = [(float(t[i]), tuple(Qc[i].tolist()), tuple(w[i].tolist()), h, tau, J, Jinv)
+                      for i in range(t.size)]
+
+    def evaluate(self, idx, tq, q_out, w_out):
+        for i in np.unique(idx):
+            sel = np.nonzero(idx == i)[0]
+            qo, wo = _dynamics_states(self.segment(int(i)), tq[sel])
+            q_out[:, sel] = qo.T
+            w_out[:, sel] = wo.T
+
+    def segment(self, i, direction=1.0):
+        return _DynamicsSegment(*self._args[i], direction)
 
 
-def _dynamics_from(q0, w0, t0, tq, itp):
-    raise ValueError("extrapolation with `inertia` is not available yet (needs attitude_fmu.dynamics).")
-
-
-class _DynamicsSegment:
-    def __init__(self, *a):
-        raise ValueError("extrapolation with `inertia` is not available yet (needs attitude_fmu.dynamics).")
+def _dynamics_segment(itp, t0, q0, w0, direction):
+    from .dynamics import DEFAULT_STEP, scalar_inertia
+    J, Jinv = scalar_inertia(itp.inertia)
+    tau = (0.0, 0.0, 0.0) if itp.torque is None else tuple(float(x) for x in itp.torque)
+    h = DEFAULT_STEP if itp.step is None else itp.step
+    return _DynamicsSegment(float(t0), tuple(np.asarray(q0).tolist()), tuple(np.asarray(w0).tolist()),
+                            h, tau, J, Jinv, direction)
 
 
 def interpolate(t, q, t_query, w=None, method="hermite", **options):
