@@ -227,3 +227,23 @@ def test_state_round_trip_continues_bit_identically():
     fresh = SampleStream("slerp", delay=0.05)
     fresh.set_state(pickle.loads(blob))
     assert continue_(fresh) == first
+
+
+def test_segments_of_a_table_never_mix_and_a_gap_is_propagated():
+    from attitude_fmu.tables import AttitudeTable
+    t, q, w = coning(20)
+    a = AttitudeTable(t[:8], q[:8], w[:8])
+    b = AttitudeTable(t[10:], q[10:], w[10:])
+    # two segments with a gap between 0.7 s and 1.0 s
+    table = AttitudeTable(np.r_[t[:8], t[10:]], np.r_[q[:8], q[10:]], np.r_[w[:8], w[10:]],
+                          segments=[a, b])
+    s = SampleStream("hermite", table=table)
+    for tt in (0.31, 1.37, 1.85):
+        qo, _, extrap, _ = s.output(tt)
+        assert not extrap
+        assert att_angle(np.array(qo), spin_coning([tt])[0][0]) < HERMITE_ACCURACY
+    # in the gap between 0.7 and 1.0 the output coasts from the last sample before it
+    qo, wo, extrap, _ = s.output(0.85)
+    assert extrap
+    assert att_angle(np.array(qo), np.array(S.coast(tuple(q[7]), tuple(w[7]), 0.15))) < 1e-12
+    assert_allclose(wo, w[7], atol=EXACT)

@@ -155,6 +155,8 @@ class SampleStream:
         self.w0 = w0
         self._table = None
         self._table_t = []
+        self._table_rows = []
+        self._tsegs = []
         if table is not None:
             self._load_table(table)
         self.reset()
@@ -179,43 +181,59 @@ class SampleStream:
         return self._J_rows, self._Jinv_rows
 
     def _load_table(self, table):
+        """Validate the table's segments and build one interpolator per segment."""
+        segments = list(getattr(table, "segments", None) or [table])
+        self._tsegs = []       # (times list, interpolator or None) per segment
+        rows_all = []
+        for k, seg in enumerate(segments):
+            where = "`table`" if len(segments) == 1 else f"`table` segment {k + 1}"
+            rows, has_w = self._table_rows_of(seg, where)
+            itp = None
+            if len(rows) >= 2 and self.method != "propagate":
+                try:
+                    itp = self._make_interpolator(rows, has_w)
+                except ValueError as exc:
+                    raise ValueError(f"{where}: {exc}") from None
+            self._tsegs.append(([r[0] for r in rows], itp))
+            last_start = len(rows_all)
+            rows_all.extend(rows)
+        # sign-continuous rows (anchors of the propagation and the buffer's seed)
+        cont = []
+        for r in rows_all:
+            if cont and sum(a * b for a, b in zip(cont[-1][1], r[1])) < 0.0:
+                r = (r[0], tuple(-x for x in r[1]), r[2])
+            cont.append(r)
+        self._table_rows = cont
+        self._table_t = [r[0] for r in cont]
+        self._tail_rows = cont[last_start:]  # streamed samples continue the last segment
+        self._table = True if any(itp is not None for _, itp in self._tsegs) else None
+
+    def _table_rows_of(self, seg, where):
         import numpy as np
-        t = np.asarray(table.t, dtype=float)
-        q = np.asarray(table.q, dtype=float)
-        w = None if getattr(table, "w", None) is None else np.asarray(table.w, dtype=float)
+        t = np.asarray(seg.t, dtype=float)
+        q = np.asarray(seg.q, dtype=float)
+        has_w = getattr(seg, "w", None) is not None
+        w = np.asarray(seg.w, dtype=float) if has_w else np.zeros((t.size, 3))
         if t.ndim != 1 or t.size < 1 or q.shape != (t.size, 4):
-            raise ValueError(f"`table` must hold N times and (N, 4) quaternions, got "
+            raise ValueError(f"{where} must hold N times and (N, 4) quaternions, got "
                              f"t {t.shape}, q {q.shape}.")
-        if w is not None and w.shape != (t.size, 3):
-            raise ValueError(f"`table` rates must have shape ({t.size}, 3), got {w.shape}.")
-        if self.method in ("hermite",) and w is None:
-            raise ValueError("`table` has no rates, and method 'hermite' needs them.")
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))
-                and (w is None or np.all(np.isfinite(w)))):
-            raise ValueError("`table` holds NaN or inf values.")
+        if w.shape != (t.size, 3):
+            raise ValueError(f"{where} rates must have shape ({t.size}, 3), got {w.shape}.")
+        if self._uses_rates() and self.method != "polynomial" and not has_w:
+            raise ValueError(f"{where} has no rates, and method {self.method!r} needs them.")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q)) and np.all(np.isfinite(w))):
+            raise ValueError(f"{where} holds NaN or inf values.")
         if t.size > 1 and np.any(np.diff(t) <= 0.0):
             i = int(np.flatnonzero(np.diff(t) <= 0.0)[0])
-            raise ValueError(f"`table` times must be strictly increasing; t[{i}] = {t[i]!r}, "
+            raise ValueError(f"{where} times must be strictly increasing; t[{i}] = {t[i]!r}, "
                              f"t[{i + 1}] = {t[i + 1]!r}.")
         n = np.linalg.norm(q, axis=1)
         if np.any(n == 0.0):
-            raise ValueError(f"`table` row {int(np.flatnonzero(n == 0.0)[0])} has a zero quaternion.")
+            raise ValueError(f"{where} row {int(np.flatnonzero(n == 0.0)[0])} has a zero "
+                             "quaternion.")
         q = q / n[:, None]
-        if w is None:
-            w = np.zeros((t.size, 3))
-        self._table_rows = [(float(t[i]), tuple(map(float, q[i])), tuple(map(float, w[i])))
-                            for i in range(t.size)]
-        self._table_t = [r[0] for r in self._table_rows]
-        self._table_has_w = getattr(table, "w", None) is not None
-        if t.size >= 2 and self.method != "propagate":
-            self._table = self._make_interpolator(self._table_rows, self._table_has_w)
-        # make the rows sign-continuous the same way streamed samples are
-        rows = []
-        for r in self._table_rows:
-            if rows and sum(a * b for a, b in zip(rows[-1][1], r[1])) < 0.0:
-                r = (r[0], tuple(-x for x in r[1]), r[2])
-            rows.append(r)
-        self._table_rows = rows
+        return ([(float(t[i]), tuple(map(float, q[i])), tuple(map(float, w[i])))
+                 for i in range(t.size)], has_w)
 
     def _make_interpolator(self, rows, has_w=True):
         import numpy as np
@@ -237,7 +255,7 @@ class SampleStream:
     # ------------------------------------------------------------------ state
     def reset(self):
         """Forget every streamed sample and restart the plant at ``q0``, ``w0``."""
-        rows = self._table_rows[-self.window:] if self._table_t else []
+        rows = self._tail_rows[-self.window:] if self._table_t else []
         self._buf = list(rows)
         self._streamed = 0
         self._newest_t = rows[-1][0] if rows else -math.inf
@@ -412,7 +430,13 @@ class SampleStream:
             if self.method != "propagate":
                 tt = self._table_t
                 if self._table is not None and tt[0] <= tau <= tt[-1]:
-                    self._select(self._table, tt, max(0, bisect_left(tt, tau) - 1))
+                    # the later segment serves a time shared by two; a gap between
+                    # segments is no interval: the output propagates across it
+                    self._lo, self._hi = math.inf, -math.inf
+                    for times, itp in reversed(self._tsegs):
+                        if itp is not None and times[0] <= tau <= times[-1]:
+                            self._select(itp, times, max(0, bisect_left(times, tau) - 1))
+                            break
                 elif self._itp is not None and self._buf_t[0] <= tau <= self._buf_t[-1]:
                     self._select(self._itp, self._buf_t, max(0, bisect_left(self._buf_t, tau) - 1))
                 else:
