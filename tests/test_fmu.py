@@ -108,6 +108,13 @@ def test_model_description_is_valid_and_complete(fmu):
     assert init == outs
 
 
+def test_build_without_the_fmu_source_says_what_is_missing(monkeypatch, tmp_path):
+    from attitude_fmu import fmu_tools
+    monkeypatch.setattr(fmu_tools, "_ROOT", tmp_path)
+    with pytest.raises(FileNotFoundError, match=r"fmu/Attitude\.py.*source checkout"):
+        fmu_tools.build_fmu(tmp_path / "dist")
+
+
 # ---------------------------------------------------------------- streaming
 @pytest.mark.parametrize("method", list(ACCURACY))
 def test_streamed_lookahead_matches_truth(fmu, samples, method):
@@ -174,6 +181,13 @@ def test_table_run_equals_streamed_run(fmu, samples, tmp_path):
         assert_allclose(quats(table), quats(streamed), rtol=0, atol=SAME)
         assert_allclose(rates(table)[first:], rates(streamed)[first:], rtol=0, atol=SAME)
         assert not table["extrapolating"].any()
+    # the same samples as a CCSDS AEM (rates in deg/s in the file: converted
+    # back to rad/s with a rounding of a few 1e-17, so not bit-equal)
+    aem = write_table(AttitudeTable(t, q, w, epoch="2026-01-01T00:00:00"), tmp_path / "c.aem")
+    from_aem = simulate(fmu, table=aem, method="hermite", stop=1.0, step=COARSE, progress=False)
+    from_csv = simulate(fmu, table=path, method="hermite", stop=1.0, step=COARSE, progress=False)
+    assert_allclose(quats(from_aem), quats(from_csv), rtol=0, atol=1e-14)
+    assert_allclose(rates(from_aem), rates(from_csv), rtol=0, atol=1e-14)
 
 
 def test_causal_stream_extrapolates_and_delay_gives_the_shifted_lookahead(fmu, samples):
@@ -209,7 +223,7 @@ def test_propagate_from_rest_with_constant_torque_matches_closed_form(fmu):
                       dtype=[("time", float), ("torque[1]", float), ("torque[2]", float),
                              ("torque[3]", float)])
     res = simulate(fmu, inputs=inputs, method="propagate", stop=2.0, step=COARSE,
-                   parameters=inertia, progress=False)
+                   parameters=inertia, progress=True)   # the bar shows only after 1 s
     tt = res["time"]
     theta = tau * tt ** 2 / (2.0 * I)
     expected = np.stack([np.zeros_like(tt), np.sin(theta / 2), np.zeros_like(tt),
