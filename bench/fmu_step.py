@@ -11,7 +11,7 @@ methods, <= 3x for ``propagate``.
 
 Usage::
 
-    .venv/bin/python bench/fmu_step.py [--steps 20000] [--repeat 3]
+    .venv/bin/python bench/fmu_step.py [--steps 20000] [--repeat 3] [--sample-rate 10]
 
 Prints one line per method: microseconds per step (best of the repeats) and
 the ratio to the pass-through measured in the same run.
@@ -55,12 +55,15 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000, help="steps of 1 ms per run")
     ap.add_argument("--repeat", type=int, default=3, help="runs per FMU (best is kept)")
+    ap.add_argument("--sample-rate", type=float, default=10.0,
+                    help="samples per second streamed (Hz, default 10)")
     args = ap.parse_args(argv)
     from attitude_fmu.fmu_tools import build_fmu, sample_inputs, spin_coning
 
     step = 1e-3
     stop = args.steps * step
-    t = 0.1 * np.arange(int(stop / 0.1) + 3)
+    period = 1.0 / args.sample_rate
+    t = period * np.arange(int(round(stop / period)) + 3)
     q, w = spin_coning(t)
     inputs = sample_inputs(t, q, w, ahead=1, torque=(0.01, -0.02, 0.005))
     with tempfile.TemporaryDirectory() as tmp:
@@ -80,8 +83,8 @@ def main(argv=None):
                 assert len(res) == args.steps + 1, (name, len(res))
                 best[name] = min(best.get(name, np.inf), el / args.steps)
     base = best["pass-through"]
-    print(f"fmpy simulate_fmu, {args.steps} steps of 1 ms, samples at 10 Hz, best of "
-          f"{args.repeat}")
+    print(f"fmpy simulate_fmu, {args.steps} steps of 1 ms, samples at {args.sample_rate:g} Hz, "
+          f"best of {args.repeat}")
     print(f"{'FMU / method':<14} {'us/step':>8} {'ratio':>6} {'budget':>6}")
     print(f"{'pass-through':<14} {base * 1e6:8.2f} {1.0:6.2f} {'':>6}")
     ok = True
