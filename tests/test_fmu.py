@@ -493,6 +493,13 @@ def test_bad_input_is_logged_and_the_host_survives(fmu, tmp_path, name):
         assert norm == pytest.approx(1.0, abs=1e-15 * 4)
 
 
+def test_simulate_raises_when_the_fmu_refuses_a_step(fmu, capsys):
+    with pytest.raises(RuntimeError, match=r"refused the step at t = 0.0 s: initialization "
+                                           r"failed: Unknown `method` 'cubic'"):
+        simulate(fmu, method="cubic", stop=0.1, step=COARSE, progress=False)
+    assert "[ERROR] initialization failed" in capsys.readouterr().out
+
+
 # ---------------------------------------------------------------- export
 def test_crosscheck_export(fmu, tmp_path):
     proc = run_script(f"""

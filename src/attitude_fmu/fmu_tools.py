@@ -267,6 +267,12 @@ def simulate(fmu_path, *, table=None, inputs=None, method="hermite", stop, step,
     numpy structured array
         Columns ``time``, ``q[1..4]``, ``w[1..3]``, ``ambiguous``,
         ``extrapolating``, ``samples``.
+
+    Raises
+    ------
+    RuntimeError
+        The FMU refused a step (bad input or parameter): the message gives the
+        time and the FMU's first logged error. The FMU's log is printed.
     """
     from fmpy import simulate_fmu
     start_values = {"method": method}
@@ -296,17 +302,23 @@ def simulate(fmu_path, *, table=None, inputs=None, method="hermite", stop, step,
         # means "no streamed samples"), so silence them and nothing else
         sink = io.StringIO()
         with contextlib.redirect_stdout(sink):
-            from fmpy.simulation import Input  # noqa: F401 - the warnings come from here
             result = simulate_fmu(str(fmu_path), start_time=start, stop_time=stop,
                                   output_interval=step, start_values=start_values,
                                   input=inputs, output=list(OUTPUTS),
-                                  step_finished=callback, fmi_type="CoSimulation")
+                                  step_finished=callback, fmi_type="CoSimulation",
+                                  debug_logging=True)  # the FMU logs only warnings and errors
     finally:
-        for line in sink.getvalue().splitlines():
-            if not line.startswith("Warning: missing input for variable"):
-                print(line)
+        logged = [line for line in sink.getvalue().splitlines()
+                  if not line.startswith("Warning: missing input for variable")]
+        for line in logged:
+            print(line)
         if bar is not None:
             bar.close()
+    end = float(result["time"][-1]) if len(result) else start
+    if end < stop - 1e-9 * max(1.0, abs(stop)):
+        errors = [line for line in logged if line.startswith("[ERROR]")]
+        why = errors[0][len("[ERROR] "):] if errors else "no message logged"
+        raise RuntimeError(f"the FMU refused the step at t = {end!r} s: {why}")
     return result
 
 
