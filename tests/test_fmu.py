@@ -494,7 +494,7 @@ def test_bad_input_is_logged_and_the_host_survives(fmu, tmp_path, name):
 
 
 def test_simulate_raises_when_the_fmu_refuses_a_step(fmu, capsys):
-    with pytest.raises(RuntimeError, match=r"refused the step at t = 0.0 s: initialization "
+    with pytest.raises(RuntimeError, match=r"refused a step at t = 0.0 s: initialization "
                                            r"failed: Unknown `method` 'cubic'"):
         simulate(fmu, method="cubic", stop=0.1, step=COARSE, progress=False)
     assert "[ERROR] initialization failed" in capsys.readouterr().out

@@ -318,7 +318,7 @@ def simulate(fmu_path, *, table=None, inputs=None, method="hermite", stop, step,
     if end < stop - 1e-9 * max(1.0, abs(stop)):
         errors = [line for line in logged if line.startswith("[ERROR]")]
         why = errors[0][len("[ERROR] "):] if errors else "no message logged"
-        raise RuntimeError(f"the FMU refused the step at t = {end!r} s: {why}")
+        raise RuntimeError(f"the FMU refused a step at t = {end!r} s: {why}")
     return result
 
 
