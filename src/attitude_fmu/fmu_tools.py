@@ -174,7 +174,10 @@ def sample_inputs(t, q, w=None, *, ahead=1, start=None, torque=None):
     w : array_like, shape (N, 3), optional
         Sample body rates (rad/s); zeros when omitted.
     ahead : int
-        How many samples ahead of time the producer sends (>= 0).
+        How many samples ahead of time the producer sends (>= 0). A master
+        sets one value per input per step, so with ``ahead > 1`` samples
+        1 .. ahead-1 are never presented (the first step sees sample
+        ``ahead``): the first interval then spans ``ahead`` periods.
     start : float, optional
         Simulation start time (s); default ``t[0]``.
     torque : array_like, shape (3,), optional
