@@ -314,6 +314,33 @@ def test_a_c_host_runs_it_with_libpython_preloaded(fmu, tmp_path):
     assert_allclose(rows[:, 5:], np.tile([0.0, 0.0, spin], (len(tt), 1)), atol=1e-7)
 
 
+@pytest.mark.parametrize("host", ["host_libcosim", "host_ecos"])
+def test_a_bad_sample_under_libcosim_and_ecos_is_refused_and_the_host_survives(fmu, samples,
+                                                                               host, tmp_path):
+    t, q, w = samples
+    inputs = sample_inputs(t, q, w, ahead=1)
+    bad_from = 0.3   # s: from here on sample.q[2] is NaN
+    inputs["sample.q[2]"][inputs["time"] >= bad_from] = np.nan
+    inp, out = tmp_path / "in.npy", tmp_path / "out.npy"
+    np.save(inp, inputs)
+    proc = run_script(f"""
+        import numpy as np, fmu_helpers
+        fmu_helpers.{host}({str(fmu)!r}, np.load({str(inp)!r}), {{"method": "hermite"}}, 0.6,
+                           {COARSE!r}, {str(out)!r})
+        print("HOST-DONE")
+    """)
+    assert proc.returncode == 0 and "HOST-DONE" in proc.stdout, proc.stderr[-3000:]
+    if host == "host_libcosim":   # libcosim prints the FMU's log; Ecos keeps it to itself
+        assert "input sample.q[2] = nan is not finite; step refused." in proc.stdout
+    rows = np.load(out)
+    assert np.all(np.isfinite(rows))
+    # the outputs stay those of the last step that was taken (libcosim stops
+    # stepping, Ecos goes on calling doStep, which refuses every step)
+    last_good = rows[np.isclose(rows[:, 0], bad_from)][0]
+    after = rows[rows[:, 0] > bad_from + 1e-9]
+    assert np.array_equal(after[:, 1:], np.tile(last_good[1:], (len(after), 1)))
+
+
 # ---------------------------------------------------------------- FMU state
 def _instance(fmu, tmp_path, name="att", params=None):
     from fmpy import extract, read_model_description
