@@ -314,6 +314,42 @@ def test_a_c_host_runs_it_with_libpython_preloaded(fmu, tmp_path):
     assert_allclose(rows[:, 5:], np.tile([0.0, 0.0, spin], (len(tt), 1)), atol=1e-7)
 
 
+def test_unconnected_sample_inputs_are_no_sample_in_libcosim_and_ecos(fmu):
+    # neither host sets an input nobody connected: the plant coasts from q0, w0
+    proc = run_script(f"""
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimObserver import CosimObserver
+        from libcosimpy.CosimSlave import CosimLocalSlave
+        from ecospy import EcosSimulation, EcosSimulationStructure
+        ex = CosimExecution.from_step_size(step_size=10_000_000)
+        i = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path={str(fmu)!r},
+                                                           instance_name="att"))
+        obs = CosimObserver.create_last_value()
+        ex.add_observer(observer=obs)
+        vr = {{v.name.decode(): v.reference for v in ex.slave_variables(i)}}
+        ex.string_initial_value(i, vr["method"], "propagate")
+        ex.real_initial_value(i, vr["w0[3]"], 1.0)
+        for k in range(100):
+            ex.step()
+        print("LIBCOSIM", [obs.last_real_values(i, [vr[n]])[0] for n in ("q[3]", "q[4]", "w[3]")])
+        ss = EcosSimulationStructure()
+        ss.add_model("att", {str(fmu)!r})
+        ss.add_parameter_set("init", {{"att::method": "propagate", "att::w0[3]": 1.0}})
+        with EcosSimulation(structure=ss, step_size=0.01) as sim:
+            sim.init(parameter_set="init")
+            for k in range(100):
+                sim.step()
+            print("ECOS", [sim.get_real("att::" + n) for n in ("q[3]", "q[4]", "w[3]")])
+            sim.terminate()
+    """)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for tag in ("LIBCOSIM", "ECOS"):
+        line = next(ln for ln in proc.stdout.splitlines() if ln.startswith(tag))
+        values = json.loads(line.split(" ", 1)[1])
+        # 1 s at 1 rad/s about z from identity; Ecos sums its time steps (rounding)
+        assert_allclose(values, [np.sin(0.5), np.cos(0.5), 1.0], rtol=0, atol=1e-14)
+
+
 @pytest.mark.parametrize("host", ["host_libcosim", "host_ecos"])
 def test_a_bad_sample_under_libcosim_and_ecos_is_refused_and_the_host_survives(fmu, samples,
                                                                                host, tmp_path):
