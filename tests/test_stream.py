@@ -12,6 +12,8 @@ import pickle
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from attitude_fmu import _scalar as S
@@ -247,3 +249,26 @@ def test_segments_of_a_table_never_mix_and_a_gap_is_propagated():
     assert extrap
     assert att_angle(np.array(qo), np.array(S.coast(tuple(q[7]), tuple(w[7]), 0.15))) < 1e-12
     assert_allclose(wo, w[7], atol=EXACT)
+
+
+@settings(max_examples=30, deadline=None)
+@given(gaps=st.lists(st.floats(0.01, 0.5), min_size=2, max_size=12),
+       repeats=st.lists(st.integers(1, 4), min_size=12, max_size=12),
+       method=st.sampled_from(["linear", "slerp", "hermite"]))
+def test_jittered_repeats_never_make_new_intervals(gaps, repeats, method):
+    # every sample is re-presented a few times with ulp jitter, as fmpy does
+    t = np.concatenate([[0.0], np.cumsum(gaps)])
+    q, w = spin_coning(t)
+    s = SampleStream(method)
+    taken = 0
+    for k in range(len(t)):
+        for r in range(repeats[k % len(repeats)]):
+            tk = t[k] + r * np.spacing(max(t[k], 1.0)) * (-1) ** r
+            status, _ = s.add(tk, q[k], w[k], now=t[max(k - 1, 0)])
+            taken += status == "new"
+        tau = 0.5 * (t[k - 1] + t[k]) if k else 0.0   # mid-interval of the newest pair
+        qo, wo, extrap, _ = s.output(tau)
+        assert extrap == (k == 0)
+        assert abs(math.sqrt(sum(x * x for x in qo)) - 1.0) < EXACT
+        assert all(math.isfinite(x) for x in wo)
+    assert taken == len(t)
