@@ -529,6 +529,22 @@ def test_scalar_path_uses_no_numpy(method, monkeypatch):
     assert all(type(x) is float for x in q + w)
 
 
+def test_splitting_is_time_symmetric_and_steps_run_backward():
+    # the splitting composes exact flows symmetrically: a step of -h undoes a
+    # step of h up to rounding; rk4/rkmk4 accept negative steps too and come
+    # back within their O(h^5) local errors (1.2e-8 rad measured for rkmk4)
+    Jr, Jir = scalar_inertia([[1.2, 0.1, -0.05], [0.1, 2.0, 0.2], [-0.05, 0.2, 2.6]])
+    tau = (0.01, -0.02, 0.005)
+    for method, tol in (("splitting", 1e-15), ("rkmk4", 1e-7), ("rk4", 1e-7)):
+        q, w = Q0_FLOATS, (0.3, -0.2, 1.0)
+        for _ in range(10):
+            q, w = rigid_body_step(q, w, 0.1, tau, Jr, Jir, method)
+        for _ in range(10):
+            q, w = rigid_body_step(q, w, -0.1, tau, Jr, Jir, method)
+        assert angle(np.array(q), Q0) <= 2 * tol, method
+        assert_allclose(w, (0.3, -0.2, 1.0), atol=4 * tol, rtol=0)
+
+
 def test_default_step_and_output_grid():
     # outputs off the default grid: steps are shortened to land on each output
     t = np.array([0.0, 0.013, 0.5, 0.5001, 2.0])
@@ -615,3 +631,33 @@ def test_bad_input_to_the_scalar_path():
     Jr, Jir = scalar_inertia(np.diag(I_ASYM))
     assert Jr == ((1.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 3.0))
     assert_allclose(np.array(Jir) @ np.array(Jr), np.eye(3), atol=1e-16)
+
+
+# ---------------------------------------------------------------------------
+# The interpolation method "propagate" (attitude_fmu.interpolation) built on this module
+# ---------------------------------------------------------------------------
+
+
+def test_interpolation_propagate_reproduces_constant_torque_slew():
+    from attitude_fmu import interpolate
+    e, tau = np.array([0.0, 1.0, 0.0]), 0.05
+    ts = np.linspace(0.0, 20.0, 11)
+    qs, ws = principal_slew(Q0, e, 0.3, tau, I_ASYM[1], ts)
+    tq = np.linspace(0.0, 20.0, 401)           # between and on the samples
+    qt, wt = principal_slew(Q0, e, 0.3, tau, I_ASYM[1], tq)
+    q, w = interpolate(ts, qs, tq, w=ws, method="propagate", inertia=I_ASYM, torque=tau * e)
+    assert np.max(angle(q, qt)) <= EXACT_ANGLE
+    assert_allclose(w, wt, atol=EXACT_RATE, rtol=0)
+
+
+def test_interpolation_propagate_torque_free_between_and_past_samples():
+    from attitude_fmu import interpolate
+    ts = np.linspace(0.0, 100.0, 51)           # a sample every 2 s
+    qs, ws = axisymmetric_truth(Q0, W_AXI, ts)
+    tq = np.linspace(0.0, 105.0, 1051)
+    qt, wt = axisymmetric_truth(Q0, W_AXI, tq)
+    q, w = interpolate(ts, qs, tq, w=ws, method="propagate", inertia=I_AXI, extrapolate=True)
+    # rkmk4 at the default 10 ms step over at most 2 s (5 s past the end):
+    # 2e-11 rad and 5e-11 rad measured
+    assert np.max(angle(q, qt)) <= 1e-9
+    assert_allclose(w, wt, atol=1e-9, rtol=0)

@@ -401,7 +401,8 @@ def rigid_body_step(q, w, h, tau, J_rows, Jinv_rows, method="rkmk4", t=0.0):
     w : tuple of 3 floats
         Body rate (rad/s, body axes) at the step's start.
     h : float
-        Step (s), > 0.
+        Step (s); negative integrates backward (the splitting is
+        time-symmetric: a step of ``-h`` undoes one of ``h`` up to rounding).
     tau : tuple of 3 floats or callable
         Body torque (N.m), held over the step; or ``tau(t, q, w) -> 3 floats``
         evaluated at the stages (``q``, ``w`` given as tuples).
