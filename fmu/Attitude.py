@@ -269,8 +269,10 @@ class Attitude(Fmi2Slave):
             if not self._take_inputs(self._start_time):
                 return
             self._compute(self._start_time, (0.0, 0.0, 0.0))
+        except ValueError as exc:
+            self._error(f"initialization: {exc}")
         except Exception as exc:
-            self._error(f"initial output: {type(exc).__name__}: {exc}")
+            self._error(f"initialization: {type(exc).__name__}: {exc}")
 
     def _make_stream(self):
         from attitude_fmu.stream import SampleStream
@@ -336,10 +338,10 @@ class Attitude(Fmi2Slave):
                     return False
         st = u[_ST]
         if self._touched and st != self._last_st:
-            self._last_st = st
             stream = self._stream
             status, warning = stream.add(st, (u[0], u[1], u[2], u[3]), (u[4], u[5], u[6]),
                                          now=now - stream.delay)
+            self._last_st = st  # (not when add raised: the sample is offered again)
             if warning is not None:
                 self._warn_once("sample", st, warning)
             self._samples = stream.samples

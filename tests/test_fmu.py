@@ -602,3 +602,14 @@ def test_examples_run(fmu, tmp_path, script, produced):
     assert proc.returncode == 0, proc.stderr[-3000:]
     for name in produced:
         assert (tmp_path / name).stat().st_size > 1000
+
+
+def test_a_bad_first_sample_is_refused_at_every_step(fmu):
+    # a zero quaternion presented at initialization and kept: logged, and the
+    # first step is refused too (the sample is not silently forgotten)
+    t = PERIOD * np.arange(4)
+    q = np.zeros((4, 4))
+    inputs = sample_inputs(t, q, np.zeros((4, 3)), ahead=1)
+    with pytest.raises(RuntimeError, match=r"refused a step at t = 0.0 s: initialization: "
+                                           r"sample.q = \[0.0, 0.0, 0.0, 0.0\] is a zero"):
+        simulate(fmu, inputs=inputs, method="hermite", stop=0.2, step=COARSE, progress=False)
