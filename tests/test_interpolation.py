@@ -509,3 +509,59 @@ def test_dynamics_errors(samples):
         Interpolator(t, q, w, "propagate", inertia=[1, 2, 2], step=-0.1)
     with pytest.raises(ValueError, match="method='propagate' needs the body rates `w`"):
         Interpolator(t, q, None, "propagate", inertia=[1, 2, 2])
+
+
+# ---------------------------------------------------------------------------
+# Two samples on floats (the streaming FMU's construction)
+
+TWO_SAMPLE = [
+    ("linear", {}, False), ("linear", {"normalize": False}, False), ("linear", {}, True),
+    ("slerp", {}, False), ("slerp", {}, True), ("slerp", {"timing": "smootherstep"}, False),
+    ("slerp", {"timing": "rates"}, True), ("slerp", {"timing": (lambda u: u * u, lambda u: 2 * u)}, False),
+    ("hermite", {}, True), ("hermite", {"mean_rate": True}, True), ("hermite", {"mean_rate": False}, True),
+]
+
+
+@pytest.mark.parametrize("method,opts,rates", TWO_SAMPLE,
+                         ids=[m + "".join(f"-{k}={_label(v)}" for k, v in o.items()) + f"-w={r}"
+                              for m, o, r in TWO_SAMPLE])
+def test_two_sample_segment_is_the_interpolator_segment(method, opts, rates):
+    from attitude_fmu.interpolation import two_sample_segment
+    cases = [np.array([0.3, 0.8]), np.array([2.0, 2.01]), 2.5 * math.pi, 2.0 * math.pi]
+    for case in cases:
+        if isinstance(case, float):
+            if not rates:
+                continue
+            t = np.array([0.0, 1.0])
+            q, w = spin(t, (0.0, 0.0, case))   # 2.5 pi: mean rate under "auto"; 2 pi: d = -1
+        else:
+            t = case
+            q, w = coning(t)
+        q = q * np.array([[1.0], [-1.0]])                     # a sign flip to resolve
+        a = Interpolator(t, q, w if rates else None, method, **opts).segment(0)
+        b = two_sample_segment(t[0], q[0], t[1], q[1], *((w[0], w[1]) if rates else (None, None)),
+                               method=method, **opts)
+        assert a.ambiguous == b.ambiguous
+        for x in np.linspace(t[0] - 0.1, t[1] + 0.1, 13):
+            qa, wa = a(float(x))
+            qb, wb = b(float(x))
+            assert_allclose(qb, qa, rtol=0, atol=SEGMENT_EXACT * 4)
+            assert_allclose(wb, wa, rtol=0, atol=SEGMENT_EXACT * 64 * max(1.0, np.abs(wa).max()))
+
+
+def test_two_sample_segment_errors():
+    from attitude_fmu.interpolation import two_sample_segment
+    q0, q1 = (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.1, 0.995)
+    w = (0.0, 0.0, 0.2)
+    with pytest.raises(ValueError, match="`method` must be 'linear', 'slerp' or 'hermite'"):
+        two_sample_segment(0.0, q0, 1.0, q1, w, w, method="squad")
+    with pytest.raises(ValueError, match="`t1` must be later than `t0`"):
+        two_sample_segment(1.0, q0, 1.0, q1, w, w)
+    with pytest.raises(ValueError, match="`q1` must be a finite unit quaternion"):
+        two_sample_segment(0.0, q0, 1.0, (0.0, 0.0, 0.0, 2.0), w, w)
+    with pytest.raises(ValueError, match="method='hermite' needs the body rates `w0` and `w1`"):
+        two_sample_segment(0.0, q0, 1.0, q1)
+    with pytest.raises(ValueError, match="Give both `w0` and `w1` or neither"):
+        two_sample_segment(0.0, q0, 1.0, q1, w, None, method="slerp")
+    with pytest.raises(ValueError, match="Unknown `timing` 'fast'"):
+        two_sample_segment(0.0, q0, 1.0, q1, method="slerp", timing="fast")

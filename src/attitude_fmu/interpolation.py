@@ -46,7 +46,7 @@ from . import _scalar as S
 from . import quaternion as Q
 from ._checks import as_array, as_query, as_times, as_vectors
 
-__all__ = ["METHODS", "TIMINGS", "MEAN_RATE", "MEAN_RATE_AUTO_ANGLE", "AMBIGUOUS_ANGLE", "Interpolator", "interpolate"]
+__all__ = ["METHODS", "TIMINGS", "MEAN_RATE", "MEAN_RATE_AUTO_ANGLE", "two_sample_segment", "AMBIGUOUS_ANGLE", "Interpolator", "interpolate"]
 
 #: Default of ``mean_rate`` for the rate-using methods (hermite, polynomial):
 #: ``"auto"`` removes the mean rotation only on intervals that turn by more
@@ -342,11 +342,12 @@ class _PolySegment:
     meant for ``t`` in the interval it was made for.
     """
 
-    __slots__ = ("t0", "T", "pa", "pb", "theta", "v1", "timing", "normalize")
+    __slots__ = ("t0", "T", "pa", "pb", "theta", "v1", "timing", "normalize", "ambiguous")
 
     def __init__(self, t0, T, pa, pb, theta, v1, timing, normalize):
         self.t0, self.T, self.pa, self.pb, self.theta = t0, T, pa, pb, theta
         self.v1, self.timing, self.normalize = v1, timing, normalize
+        self.ambiguous = False
 
     def __call__(self, t):
         T = self.T
@@ -587,10 +588,11 @@ def _squad_eval(xp, A, phi, a, psi, u, T):
 class _SquadSegment:
     """Plain-float squad on one interval: ``seg(t) -> (q, w)`` tuples."""
 
-    __slots__ = ("t0", "T", "A", "phi", "a", "psi")
+    __slots__ = ("t0", "T", "A", "phi", "a", "psi", "ambiguous")
 
     def __init__(self, t0, T, A, phi, a, psi):
         self.t0, self.T, self.A, self.phi, self.a, self.psi = t0, T, A, phi, a, psi
+        self.ambiguous = False
 
     def __call__(self, t):
         u = (t - self.t0) / self.T
@@ -603,10 +605,11 @@ class _SquadSegment:
 class _CoastSegment:
     """Attitude at constant body rate from an end sample: ``q_e (x) exp(w_e (t - t_e)/2)``."""
 
-    __slots__ = ("t0", "q0", "w0")
+    __slots__ = ("t0", "q0", "w0", "ambiguous")
 
     def __init__(self, t0, q0, w0):
         self.t0, self.q0, self.w0 = t0, q0, w0
+        self.ambiguous = False
 
     def __call__(self, t):
         return S.coast(self.q0, self.w0, t - self.t0), self.w0
@@ -996,7 +999,10 @@ class Interpolator:
         floats, with no numpy inside the call: the same mathematics as the
         batch call, for callers that step one time at a time. ``i = N-1``
         gives the extrapolation past the newest sample (see
-        :meth:`extrapolation_segment`). The segment does not check ``t``.
+        :meth:`extrapolation_segment`). The segment does not check ``t``;
+        its ``ambiguous`` attribute is ``itp.ambiguous[i]`` (False past the
+        samples). :func:`two_sample_segment` builds the same object from two
+        samples without numpy.
         """
         N = self.t.size
         if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i <= N - 1:
@@ -1004,7 +1010,9 @@ class Interpolator:
                              f"newest sample); got {i!r}.")
         if i == N - 1:
             return self.extrapolation_segment()
-        return self._form.segment(int(i))
+        seg = self._form.segment(int(i))
+        seg.ambiguous = bool(self.ambiguous[i])
+        return seg
 
     def extrapolation_segment(self, side="after"):
         """Plain-float evaluator past the newest sample (``side="after"``) or before the first.
@@ -1034,11 +1042,12 @@ class _DynamicsSegment:
     moving back restarts from ``t0``.
     """
 
-    __slots__ = ("t0", "q0", "w0", "h", "tau", "J", "Jinv", "direction", "_k", "_q", "_w")
+    __slots__ = ("t0", "q0", "w0", "h", "tau", "J", "Jinv", "direction", "_k", "_q", "_w", "ambiguous")
 
     def __init__(self, t0, q0, w0, h, tau, J, Jinv, direction=1.0):
         self.t0, self.q0, self.w0, self.h, self.tau = t0, q0, w0, h, tau
         self.J, self.Jinv, self.direction = J, Jinv, direction
+        self.ambiguous = False
         self._k, self._q, self._w = 0, q0, w0
 
     def __call__(self, t):
@@ -1100,6 +1109,211 @@ def _dynamics_segment(itp, t0, q0, w0, direction):
     h = DEFAULT_STEP if itp.step is None else itp.step
     return _DynamicsSegment(float(t0), tuple(np.asarray(q0).tolist()), tuple(np.asarray(w0).tolist()),
                             h, tau, J, Jinv, direction)
+
+
+# --------------------------------------------------------------------------
+# Two samples on plain floats (the streaming FMU's construction path)
+
+def _round_parity_s(x, odd):
+    if odd is None:
+        return float(round(x))
+    o = 1.0 if odd else 0.0
+    return 2.0 * round((x - o) / 2.0) + o
+
+
+def _nearest_branch_s(d, pred, sign):
+    """Float twin of :func:`_nearest_branch` for one interval (``sign`` None, 1.0 or -1.0)."""
+    vx, vy, vz, c = d
+    s = math.sqrt(vx * vx + vy * vy + vz * vz)
+    px, py, pz = pred
+    pn = math.sqrt(px * px + py * py + pz * pz)
+    ep = (px / pn, py / pn, pz / pn) if pn > 0.0 else (1.0, 0.0, 0.0)
+    good = s > _AXIS_MIN
+    e = (vx / s, vy / s, vz / s) if good else ep
+    theta = math.atan2(s, c)
+    x = ((px * e[0] + py * e[1] + pz * e[2]) - 2.0 * theta) / (2.0 * math.pi)
+    k = _round_parity_s(x, None if sign is None else sign < 0.0)
+    a = 2.0 * theta + 2.0 * math.pi * k
+    phi = (a * e[0], a * e[1], a * e[2])
+    flip = (k % 2) != 0
+    if not good:
+        sig = -1.0 if c < 0.0 else 1.0
+        lx, ly, lz = S.qlog((d[0] * sig, d[1] * sig, d[2] * sig, d[3] * sig))
+        odd = None if sign is None else (sign * sig) < 0.0
+        m = _round_parity_s(pn / (2.0 * math.pi), odd)
+        b = 2.0 * math.pi * m
+        phi = (b * ep[0] + 2.0 * lx, b * ep[1] + 2.0 * ly, b * ep[2] + 2.0 * lz)
+        flip = (sig * (-1.0 if m % 2 != 0 else 1.0)) < 0.0
+    return phi, flip
+
+
+def _unit_s(q, name):
+    x, y, z, w = (float(v) for v in q)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not math.isfinite(n) or abs(n - 1.0) > Q.NORM_TOLERANCE:
+        raise ValueError(f"`{name}` must be a finite unit quaternion (norm within "
+                         f"{Q.NORM_TOLERANCE:g} of 1); got {tuple(q)!r}.")
+    return (x / n, y / n, z / n, w / n)
+
+
+def two_sample_segment(t0, q0, t1, q1, w0=None, w1=None, method="hermite", *,
+                       timing="linear", mean_rate=MEAN_RATE, normalize=True):
+    """The segment of interval 0 of a 2-sample :class:`Interpolator`, built on plain floats.
+
+    ``two_sample_segment(t0, q0, t1, q1, w0, w1, method, ...)`` equals
+    ``Interpolator([t0, t1], [q0, q1], [w0, w1], method, ...).segment(0)``
+    (to a few ulps, tested) at a small fraction of its cost: no numpy, for
+    callers that build a segment whenever a sample arrives (the FMU).
+
+    Parameters
+    ----------
+    t0, t1 : float
+        Sample times (s), ``t1 > t0``.
+    q0, q1 : sequence of 4 floats
+        Attitudes ``(x, y, z, w)`` scalar last (normalized; the norm must be
+        within 1e-3 of 1). The output's sign follows ``q0``.
+    w0, w1 : sequence of 3 floats, optional
+        Body rates (rad/s); required by ``hermite`` and ``timing="rates"``.
+    method : {"linear", "slerp", "hermite"}
+        The two-sample methods (``polynomial``, ``squad`` and ``propagate``
+        need an :class:`Interpolator`).
+    timing, mean_rate, normalize
+        As for :class:`Interpolator` (``timing`` a name or a ``(f, df)`` pair
+        or callable).
+
+    Returns
+    -------
+    segment
+        ``seg(t) -> (q, w)`` tuples of floats, with ``seg.ambiguous`` the pi/T
+        rule of the interval.
+    """
+    if method not in ("linear", "slerp", "hermite"):
+        raise ValueError(f"`method` must be 'linear', 'slerp' or 'hermite' for two_sample_segment; "
+                         f"got {method!r} (use Interpolator(...).segment(i) for the others).")
+    t0 = float(t0)
+    t1 = float(t1)
+    if not (math.isfinite(t0) and math.isfinite(t1) and t1 > t0):
+        raise ValueError(f"`t1` must be later than `t0` (both finite); got t0={t0!r}, t1={t1!r}.")
+    qa = _unit_s(q0, "q0")
+    qb = _unit_s(q1, "q1")
+    rates = w0 is not None and w1 is not None
+    if (w0 is None) != (w1 is None):
+        raise ValueError("Give both `w0` and `w1` or neither.")
+    if rates:
+        w0 = tuple(float(v) for v in w0)
+        w1 = tuple(float(v) for v in w1)
+        if len(w0) != 3 or len(w1) != 3 or not all(math.isfinite(v) for v in w0 + w1):
+            raise ValueError(f"`w0` and `w1` must be 3 finite numbers (rad/s); got {w0!r}, {w1!r}.")
+    needs = method == "hermite" or (method == "slerp" and timing == "rates")
+    if needs and not rates:
+        what = "method='slerp' with timing='rates'" if method == "slerp" else f"method={method!r}"
+        raise ValueError(f"{what} needs the body rates `w0` and `w1` (rad/s); got None.")
+    if not (mean_rate == "auto" or isinstance(mean_rate, (bool, np.bool_))):
+        raise ValueError(f"`mean_rate` must be True, False or 'auto'; got {mean_rate!r}.")
+    T = t1 - t0
+
+    # branch (twin of _branches)
+    d = S.qmul(S.qconj(qa), qb)
+    vx, vy, vz, c = d
+    sd = math.sqrt(vx * vx + vy * vy + vz * vz)
+    ambiguous = 2.0 * math.atan2(sd, abs(c)) > AMBIGUOUS_ANGLE
+    if not rates:
+        flip = c < 0.0
+        lx, ly, lz = S.qlog(tuple(-x for x in d) if flip else d)
+        phi = (2.0 * lx, 2.0 * ly, 2.0 * lz)
+    else:
+        n0 = math.sqrt(w0[0] * w0[0] + w0[1] * w0[1] + w0[2] * w0[2])
+        n1 = math.sqrt(w1[0] * w1[0] + w1[1] * w1[1] + w1[2] * w1[2])
+        ambiguous = ambiguous or max(n0, n1) * T > math.pi
+        h = 0.25 * T
+        m1 = S.qmul(qa, S.qexp((h * w0[0], h * w0[1], h * w0[2])))
+        m2 = S.qmul(qb, S.qexp((-h * w1[0], -h * w1[1], -h * w1[2])))
+        sign = -1.0 if (m1[0] * m2[0] + m1[1] * m2[1] + m1[2] * m2[2] + m1[3] * m2[3]) < 0.0 else 1.0
+        hT = 0.5 * T
+        pred = (hT * (w0[0] + w1[0]), hT * (w0[1] + w1[1]), hT * (w0[2] + w1[2]))
+        phi, flip = _nearest_branch_s(d, pred, sign)
+    if flip:
+        qb = (-qb[0], -qb[1], -qb[2], -qb[3])
+    one = (0.0, 0.0, 0.0, 1.0)
+    tim = None
+    A = None
+    if method == "linear":
+        p = [qa, tuple(qb[k] - qa[k] for k in range(4))]
+        phi = (0.0, 0.0, 0.0)
+    elif method == "hermite":
+        ang = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
+        mean = (ang > MEAN_RATE_AUTO_ANGLE) if mean_rate == "auto" else bool(mean_rate)
+        if mean:
+            A = qa
+            r0 = S.qmul(S.qexp((-0.0 * phi[0], -0.0 * phi[1], -0.0 * phi[2])), S.qmul(S.qconj(qa), qa))
+            r1 = S.qmul(S.qexp((-0.5 * phi[0], -0.5 * phi[1], -0.5 * phi[2])), S.qmul(S.qconj(qa), qb))
+            ph4 = (phi[0], phi[1], phi[2], 0.0)
+            a0 = S.qmul(r0, (T * w0[0], T * w0[1], T * w0[2], 0.0))
+            b0 = S.qmul(ph4, r0)
+            a1 = S.qmul(r1, (T * w1[0], T * w1[1], T * w1[2], 0.0))
+            b1 = S.qmul(ph4, r1)
+            d0 = tuple(0.5 * (a0[k] - b0[k]) for k in range(4))
+            d1 = tuple(0.5 * (a1[k] - b1[k]) for k in range(4))
+        else:
+            r0, r1 = qa, qb
+            phi = (0.0, 0.0, 0.0)
+            a0 = S.qmul(r0, (T * w0[0], T * w0[1], T * w0[2], 0.0))
+            a1 = S.qmul(r1, (T * w1[0], T * w1[1], T * w1[2], 0.0))
+            d0 = tuple(0.5 * x for x in a0)
+            d1 = tuple(0.5 * x for x in a1)
+        p = [r0, d0,
+             tuple(3.0 * (r1[k] - r0[k]) - 2.0 * d0[k] - d1[k] for k in range(4)),
+             tuple(2.0 * (r0[k] - r1[k]) + d0[k] + d1[k] for k in range(4))]
+    else:  # slerp
+        A = qa
+        if isinstance(timing, str):
+            if timing not in TIMINGS:
+                raise ValueError(f"Unknown `timing` {timing!r}; valid timings are: "
+                                 f"{', '.join(TIMINGS)}, or a callable f(u) with f(0)=0, f(1)=1.")
+            if timing in _TIMING_POLY:
+                tim = ("poly", tuple(_TIMING_POLY[timing][::-1]))
+            elif timing == "rates":
+                ang = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
+                if ang > 1e-12:
+                    e = (phi[0] / ang, phi[1] / ang, phi[2] / ang)
+                    m0 = T * (w0[0] * e[0] + w0[1] * e[1] + w0[2] * e[2]) / ang
+                    mm = T * (w1[0] * e[0] + w1[1] * e[1] + w1[2] * e[2]) / ang
+                else:
+                    m0 = mm = 1.0
+                tim = ("poly", (m0 + mm - 2.0, 3.0 - 2.0 * m0 - mm, m0, 0.0))
+        else:
+            f, df = _timing_pair(timing)
+            tim = ("call", f, df)
+        end = S.qmul(S.qexp((-0.5 * phi[0], -0.5 * phi[1], -0.5 * phi[2])), S.qmul(S.qconj(qa), qb))
+        if max(abs(end[k] - one[k]) for k in range(4)) > 1e-13:
+            p = [one, tuple(end[k] - one[k] for k in range(4))]
+        else:
+            p = [one]
+    # coefficients (twin of _Form)
+    th = 0.5 * math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
+    PA = p if A is None else [S.qmul(A, pk) for pk in p]
+    PB = V1 = None
+    if th > 0.0:
+        e2 = 2.0 * th
+        B = S.qmul(A, (phi[0] / e2, phi[1] / e2, phi[2] / e2, 0.0))
+        PB = [S.qmul(B, pk) for pk in p]
+        ph4 = (phi[0], phi[1], phi[2], 0.0)
+        bq = [S.qmul(ph4, pk) for pk in p]
+        ac = [S.qconj(pk) for pk in p]
+        n = len(p)
+        V = [[0.0, 0.0, 0.0, 0.0] for _ in range(2 * n - 1)]
+        for i in range(n):
+            for j in range(n):
+                m = S.qmul(ac[i], bq[j])
+                row = V[i + j]
+                for k in range(4):
+                    row[k] += m[k]
+        V1 = tuple(tuple(r[:3]) for r in V[::-1])
+    seg = _PolySegment(t0, T, tuple(tuple(x) for x in PA[::-1]),
+                       None if PB is None else tuple(tuple(x) for x in PB[::-1]),
+                       th if PB is not None else 0.0, V1, tim, bool(normalize) if method != "slerp" else True)
+    seg.ambiguous = bool(ambiguous)
+    return seg
 
 
 def interpolate(t, q, t_query, w=None, method="hermite", **options):
