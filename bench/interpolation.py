@@ -17,7 +17,8 @@ Per step: one ``segment(i)(t)`` call (plain floats), against an empty Python
 function call and one ``_scalar.qmul`` measured in the same run; and the
 construction of a 10-sample Interpolator plus its ``segment`` (what the FMU
 does when a sample arrives), against scipy's ``Slerp`` built on the same 10
-samples.
+samples; and ``two_sample_segment`` (the float-only 2-sample build) against
+the 2-sample Interpolator it equals.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 from test_interpolation import coning  # noqa: E402
 
 from attitude_fmu import _scalar  # noqa: E402
-from attitude_fmu.interpolation import Interpolator  # noqa: E402
+from attitude_fmu.interpolation import Interpolator, two_sample_segment  # noqa: E402
 
 BUDGET = 5.0
 
@@ -114,13 +115,26 @@ def main(argv=None):
             continue
         ww = w10 if rates else None
         seg = Interpolator(t10, q10, ww, method, **opts).segment(4)
-        x = 0.5 * (t10[4] + t10[5])
+        x = float(0.5 * (t10[4] + t10[5]))
         t_seg = min(timeit.repeat(lambda: seg(x), number=n, repeat=3)) / n
         t_build = min(timeit.repeat(lambda: Interpolator(t10, q10, ww, method, **opts).segment(4),
                                     number=nb, repeat=3)) / nb
         print(f"| {label(method, opts, rates)} | {t_seg * 1e6:.2f} | {t_seg / t_empty:.0f} | "
               f"{t_seg / t_qmul:.1f} | {t_build * 1e6:.0f} | {t_build / t_scipy_build:.1f} |")
     print(f"\n(scipy Slerp on 10 samples builds in {t_scipy_build * 1e6:.0f} us)")
+
+    # ---- two samples on floats (two_sample_segment) vs the 2-sample Interpolator
+    print("\nTwo samples: `two_sample_segment` vs `Interpolator(2 samples).segment(0)`\n")
+    print("| method | two_sample_segment us | Interpolator + segment us | speed-up |")
+    print("|---|---:|---:|---:|")
+    for method, opts, rates in (("linear", {}, False), ("slerp", {}, False), ("hermite", {}, True),
+                                ("slerp", {"timing": "rates"}, True)):
+        ww = (w[0], w[1]) if rates else (None, None)
+        t_fast = min(timeit.repeat(lambda: two_sample_segment(t[0], q[0], t[1], q[1], *ww, method=method, **opts),
+                                   number=nb * 10, repeat=3)) / (nb * 10)
+        t_slow = min(timeit.repeat(lambda: Interpolator(t[:2], q[:2], w[:2] if rates else None, method,
+                                                        **opts).segment(0), number=nb, repeat=3)) / nb
+        print(f"| {label(method, opts, rates)} | {t_fast * 1e6:.1f} | {t_slow * 1e6:.0f} | {t_slow / t_fast:.0f} |")
     return 1 if failed else 0
 
 

@@ -211,6 +211,7 @@ def test_segment_matches_batch(method, opts, rates, samples):
             seg = itp.segment(int(min(np.searchsorted(t, x, side="right") - 1, N - 2)))
         qs, ws = seg(float(x))
         assert all(type(v) is float for v in qs + ws)
+        assert all(type(v) is float for v in sum(seg(np.float64(x)), ()))    # numpy scalars in, floats out
         assert_allclose(qs, qo[k], rtol=0, atol=SEGMENT_EXACT * 4)
         assert_allclose(ws, wo[k], rtol=0, atol=SEGMENT_EXACT * 8 * max(1.0, np.abs(wo[k]).max()))
 

@@ -351,7 +351,7 @@ class _PolySegment:
 
     def __call__(self, t):
         T = self.T
-        u = (t - self.t0) / T
+        u = (float(t) - self.t0) / T
         it = iter(self.pa)
         ax, ay, az, aw = next(it)
         dx = dy = dz = dw = 0.0
@@ -655,7 +655,7 @@ class _SquadSegment:
         self.ambiguous = False
 
     def __call__(self, t):
-        u = (t - self.t0) / self.T
+        u = (float(t) - self.t0) / self.T
         return _squad_eval_s(self.A, self.phi, self.a, self.psi, self.hp, self.hs, u, self.T)
 
 
@@ -672,7 +672,7 @@ class _CoastSegment:
         self.ambiguous = False
 
     def __call__(self, t):
-        return S.coast(self.q0, self.w0, t - self.t0), self.w0
+        return S.coast(self.q0, self.w0, float(t) - self.t0), self.w0
 
 
 def _coast(q0, w0, dt):
@@ -1112,6 +1112,7 @@ class _DynamicsSegment:
 
     def __call__(self, t):
         from .dynamics import rigid_body_step
+        t = float(t)
         hs = self.h * self.direction
         x = (t - self.t0) / hs
         k = int(math.floor(x)) if x > 0.0 else 0
