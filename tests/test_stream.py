@@ -272,3 +272,29 @@ def test_jittered_repeats_never_make_new_intervals(gaps, repeats, method):
         assert abs(math.sqrt(sum(x * x for x in qo)) - 1.0) < EXACT
         assert all(math.isfinite(x) for x in wo)
     assert taken == len(t)
+
+
+def test_a_position_only_table_takes_lagrange_polynomials_and_refuses_hermite():
+    from attitude_fmu.tables import AttitudeTable
+    t, q, w = coning(16)
+    table = AttitudeTable(t, q)          # no rates
+    with pytest.raises(ValueError, match="has no rates, and method 'hermite' needs them"):
+        SampleStream("hermite", table=table)
+    s = SampleStream("polynomial", degree=3, table=table)
+    # cubic Lagrange over 4 samples at 10 Hz: 6.9e-7 rad measured on the inner
+    # intervals (centred windows); the first and last intervals sit at the edge
+    # of their window, where the cubic's error is ~20x larger (1.3e-4 measured)
+    for tt in np.arange(0.0, 1.5, 0.013):
+        qo, _, extrap, _ = s.output(tt)
+        assert not extrap
+        edge = tt < t[1] or tt > t[-2]
+        assert att_angle(np.array(qo), spin_coning([tt])[0][0]) < (3e-4 if edge else 1e-6)
+    # past the end: coasts at the rate of the last interval's end
+    end_q, end_w, _, _ = s.output(t[-1])
+    qo, wo, extrap, _ = s.output(t[-1] + 0.05)
+    assert extrap
+    assert_allclose(wo, end_w, atol=EXACT)
+    assert att_angle(np.array(qo), np.array(S.coast(end_q, end_w, 0.05))) < 1e-12
+    state = pickle.loads(pickle.dumps(s.get_state()))
+    s.set_state(state)
+    assert s.output(t[-1] + 0.06)[0] == s.output(t[-1] + 0.06)[0]

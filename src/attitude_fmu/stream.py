@@ -232,21 +232,26 @@ class SampleStream:
             raise ValueError(f"{where} row {int(np.flatnonzero(n == 0.0)[0])} has a zero "
                              "quaternion.")
         q = q / n[:, None]
-        return ([(float(t[i]), tuple(map(float, q[i])), tuple(map(float, w[i])))
-                 for i in range(t.size)], has_w)
+        # rows without rates carry w = None (the method's own rate is used there)
+        return ([(float(t[i]), tuple(map(float, q[i])),
+                  tuple(map(float, w[i])) if has_w else None) for i in range(t.size)], has_w)
 
     def _make_interpolator(self, rows, has_w=True):
         import numpy as np
         from .interpolation import Interpolator
         t = np.array([r[0] for r in rows])
         q = np.array([r[1] for r in rows])
-        w = np.array([r[2] for r in rows]) if (has_w and self._uses_rates()) else None
+        rated = has_w and self._uses_rates() and all(r[2] is not None for r in rows)
+        w = np.array([r[2] for r in rows]) if rated else None
         opts = {}
         if self.method == "slerp":
             opts["timing"] = self.timing
         if self.method == "polynomial":
-            # while fewer samples than the window arrived, the highest odd degree they allow
-            opts["degree"] = min(self.degree, 2 * len(rows) - 1)
+            # while fewer samples than the window arrived, the highest odd degree they
+            # allow (Hermite on rates: 2n - 1; Lagrange on positions: n - 1)
+            most = 2 * len(rows) - 1 if rated else len(rows) - 1
+            most -= (most % 2 == 0)
+            opts["degree"] = max(1, min(self.degree, most))
         return Interpolator(t, q, w, method=self.method, **opts)
 
     def _uses_rates(self):
@@ -290,7 +295,8 @@ class SampleStream:
 
     def set_state(self, state: dict) -> None:
         """Restore what :meth:`get_state` returned (interpolators are rebuilt)."""
-        self._buf = [(float(t), tuple(q), tuple(w)) for t, q, w in state["buf"]]
+        self._buf = [(float(t), tuple(q), None if w is None else tuple(w))
+                     for t, q, w in state["buf"]]
         self._streamed = int(state["streamed"])
         self._newest_t = float(state["newest_t"])
         p = state["plant"]
@@ -466,7 +472,10 @@ class SampleStream:
             if self._itp is not None:
                 if self._end_w is None:
                     # rate at the end of the last segment: the exact derivative of the output
-                    self._end_w = tuple(self._itp.segment(len(buf) - 2)(t)[1])
+                    if self._streamed == 0 and self._table is not None:
+                        self._end_w = self._table_rate(t)  # the table's own last segment
+                    else:
+                        self._end_w = tuple(self._itp.segment(len(buf) - 2)(t)[1])
                 w = self._end_w
             return buf[-1][0], q, w
         i = bisect_left(self._buf_t, tau + TIME_TOLERANCE * max(1.0, abs(tau))) - 1
@@ -478,10 +487,20 @@ class SampleStream:
             return self._table_rows[i]
         return None
 
+    def _table_rate(self, t):
+        """Rate (rad/s) at table time ``t``: the end of its segment's interval before ``t``."""
+        for times, itp in reversed(self._tsegs):
+            if itp is not None and times[0] <= t <= times[-1]:
+                i = max(0, bisect_left(times, t) - 1)
+                return tuple(itp.segment(i)(t)[1])
+        return (0.0, 0.0, 0.0)  # a lone sample without rates: hold it
+
     def _propagate(self, tau, torque):
         """Plant / extrapolation from the newest sample at or before ``tau``."""
         anchor = self._anchor(tau)
         if anchor is not None and self._plant_anchor != anchor[0]:
+            if anchor[2] is None:  # a table row without rates: the method's rate there
+                anchor = (anchor[0], anchor[1], self._table_rate(anchor[0]))
             self._plant = anchor
             self._plant_anchor = anchor[0]
             self._coasted = anchor[0]
