@@ -566,3 +566,42 @@ def test_two_sample_segment_errors():
         two_sample_segment(0.0, q0, 1.0, q1, w, None, method="slerp")
     with pytest.raises(ValueError, match="Unknown `timing` 'fast'"):
         two_sample_segment(0.0, q0, 1.0, q1, method="slerp", timing="fast")
+
+
+# ---------------------------------------------------------------------------
+# Invariants on random data (hypothesis)
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+from hypothesis.extra.numpy import arrays  # noqa: E402
+
+_finite = st.floats(-1.0, 1.0, allow_nan=False)
+
+
+@settings(max_examples=25, deadline=None)
+@given(raw=arrays(float, (6, 4), elements=_finite), rates=arrays(float, (6, 3), elements=_finite),
+       gaps=arrays(float, 5, elements=st.floats(0.05, 2.0)),
+       method=st.sampled_from(["linear", "slerp", "hermite", "polynomial", "squad"]))
+def test_invariants_on_random_samples(raw, rates, gaps, method):
+    """Unit, sign-continuous output; samples reproduced; rate = derivative; float = batch."""
+    from hypothesis import assume
+    norms = np.linalg.norm(raw, axis=1)
+    assume(np.all(norms > 0.1))
+    q = raw / norms[:, None]
+    t = np.concatenate([[0.0], np.cumsum(gaps)])
+    w = rates if method in ("hermite", "polynomial") else None
+    itp = Interpolator(t, q, w, method, **({"degree": 3} if method == "polynomial" else {}))
+    tq = np.sort(np.concatenate([t, t[:-1] + 0.37 * gaps, t[:-1] + 0.81 * gaps]))
+    qo, wo = itp(tq)
+    assert_allclose(np.linalg.norm(qo, axis=1), 1.0, atol=1e-15 * 4)
+    assert np.max(Q.angle_between(itp(t)[0], q)) < 1e-14     # random data: larger coefficients
+    h = 1e-7
+    inner = (tq > t[0] + h) & (tq < t[-1] - h) & ~np.isin(tq, t)
+    qd = (itp(tq[inner] + h)[0] - itp(tq[inner] - h)[0]) / (2 * h)
+    # random samples and rates make fast, strongly curved motion: loosened, relative to its size
+    scale = 1.0 + np.max(np.abs(wo)) ** 2
+    assert_allclose(Q.rate_from_derivative(qo[inner], qd), wo[inner], atol=KINEMATIC * 10 * scale)
+    idx = np.clip(np.searchsorted(t, tq, side="right") - 1, 0, t.size - 2)
+    for k in range(0, tq.size, 3):
+        qs, ws = itp.segment(int(idx[k]))(float(tq[k]))
+        assert_allclose(qs, qo[k], atol=1e-14)
+        assert_allclose(ws, wo[k], atol=1e-13 * (1.0 + np.abs(wo[k]).max()))
