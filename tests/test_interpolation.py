@@ -92,7 +92,8 @@ def test_samples_reproduced(method, opts, rates, samples):
     t, q, w = samples
     itp = make(method, opts, rates, t, q, w)
     qo, wo = itp(t)
-    if opts.get("window", 0) > 0 and method == "polynomial" and opts["window"] > (opts["degree"] + 1) // (2 if rates else 1):
+    need = (opts.get("degree", 0) + 1) // (2 if rates else 1)
+    if method == "polynomial" and opts.get("window", 0) > need:
         pytest.skip("least squares does not pass through the samples (by design)")
     if opts.get("normalize", True):
         assert_allclose(np.linalg.norm(qo, axis=-1), 1.0, atol=4e-16)

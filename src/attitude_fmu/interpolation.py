@@ -31,14 +31,21 @@ with ``A`` the start attitude, ``phi`` a rotation vector (rad, body axes of
 ``A (x) p`` and ``A (x) [e, 0] (x) p`` (``e = phi/|phi|``) and both
 numerators of ``w`` are polynomials in ``u``, precomputed per interval, so an
 evaluation costs Horner sums and one ``sin``/``cos``. ``squad`` and
-``propagate`` have their own evaluators. :meth:`Interpolator.segment` gives
-the same mathematics on plain Python floats for per-step callers.
+``propagate`` (the rigid-body dynamics of :mod:`attitude_fmu.dynamics`) have
+their own evaluators. :meth:`Interpolator.segment` gives the same
+mathematics on plain Python floats for per-step callers, and
+:func:`two_sample_segment` builds a two-sample segment without numpy.
+
+Branches: without rates every interval takes the short way; with rates the
+sign and the number of turns come from them (see :func:`_branches`), and
+:attr:`Interpolator.ambiguous` flags the design's pi/T rule.
+See docs/interpolation.md for the methods and docs/accuracy.md for errors.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -46,7 +53,8 @@ from . import _scalar as S
 from . import quaternion as Q
 from ._checks import as_array, as_query, as_times, as_vectors
 
-__all__ = ["METHODS", "TIMINGS", "MEAN_RATE", "MEAN_RATE_AUTO_ANGLE", "two_sample_segment", "AMBIGUOUS_ANGLE", "Interpolator", "interpolate"]
+__all__ = ["METHODS", "TIMINGS", "MEAN_RATE", "MEAN_RATE_AUTO_ANGLE", "AMBIGUOUS_ANGLE",
+           "Interpolator", "interpolate", "two_sample_segment"]
 
 #: Default of ``mean_rate`` for the rate-using methods (hermite, polynomial):
 #: ``"auto"`` removes the mean rotation only on intervals that turn by more
@@ -508,7 +516,8 @@ class _Squad:
     def evaluate(self, idx, tq, q_out, w_out):
         T = self.T[idx]
         u = (tq - self.t0[idx]) / T
-        q, w = _squad_eval(np, np.take(self.A, idx, axis=1), np.take(self.phi, idx, axis=1), np.take(self.a, idx, axis=1),
+        q, w = _squad_eval(np, np.take(self.A, idx, axis=1), np.take(self.phi, idx, axis=1),
+                           np.take(self.a, idx, axis=1),
                            np.take(self.psi, idx, axis=1), u, T)
         q_out[...] = q
         w_out[...] = w
@@ -692,7 +701,8 @@ class _Method(NamedTuple):
 #: Every interpolation method, by name.
 METHODS = {
     "linear": _Method(False, "element-wise linear in the components, normalized (C0, order 2)"),
-    "slerp": _Method(False, "rotation about the eigen-axis with a time function f (C0; C1-smoothed with timing='rates')"),
+    "slerp": _Method(False, "rotation about the eigen-axis with a time function f "
+                            "(C0; smoothed with timing='rates')"),
     "hermite": _Method(True, "cubic per component from q and q' at both ends (C1, order 4)"),
     "polynomial": _Method(False, "Hermite (with w) or Lagrange (without) over a sliding window, or least squares"),
     "squad": _Method(False, "Shoemake's spherical quadrangle, from positions (C1)"),
