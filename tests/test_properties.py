@@ -1,0 +1,306 @@
+"""Property tests (hypothesis) of the library's robustness and invariants (issue 6).
+
+Over generated inputs (see :mod:`strategies`), ``interpolate``,
+``Interpolator`` and ``propagate`` either return finite unit quaternions
+and finite rates, or raise ``ValueError`` with a message; never another
+exception, never NaN out of finite input. And the mathematics is invariant
+where it must be:
+
+* samples reproduced (attitude, and rate for the methods given rates);
+* left invariance: ``q_L (x) q_i`` gives ``q_L (x) q(t)``, rates unchanged
+  (body rates do not see a change of reference frame), every method;
+* time-shift invariance: ``t + c`` gives the same output at ``tq + c``;
+* time reversal: ``(-t, q, -w)`` reversed gives the same attitude at ``-tq``
+  and the rate negated, for the symmetric methods (all but ``propagate``,
+  which integrates forward from each sample, and slerp with an asymmetric
+  time function).
+
+Conventions: quaternions ``[x, y, z, w]`` scalar last, reference to body,
+body rates in body axes (rad/s). Attitude error is the sign-invariant angle
+(rad). Example counts: ``ATTITUDE_FMU_HYPOTHESIS=thorough`` multiplies them
+by ``strategies.THOROUGH_FACTOR``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, note, settings
+from hypothesis import strategies as st
+
+import strategies as S
+from attitude_fmu import Interpolator, interpolate, propagate
+from attitude_fmu import quaternion as Q
+
+EPS = np.finfo(float).eps
+#: rad: unit-norm departure allowed in an output (a few ulps of the normalization)
+UNIT_NORM = 1e-12
+#: Rounding budget per unit of conditioning (dimensionless, in units of eps):
+#: the invariances are exact in real arithmetic, so the outputs differ by
+#: rounding only, amplified by the conditioning computed in `_tolerance`.
+ROUNDING = 256 * EPS
+
+ONE = settings(max_examples=S.examples(60), deadline=None)
+
+
+def _angle(a, b):
+    return Q.angle_between(a, b)
+
+
+def _finite_unit(q, w, unit=True):
+    assert np.all(np.isfinite(q)), f"non-finite attitude: {q}"
+    assert np.all(np.isfinite(w)), f"non-finite rate: {w}"
+    if unit:
+        n = np.linalg.norm(q, axis=-1)
+        assert np.max(np.abs(n - 1.0)) <= UNIT_NORM, f"norms {n}"
+
+
+def _options(var, m, draw_extra=None):
+    opts = dict(var.options)
+    if var.method == "propagate":
+        # a step under STABLE_TURN rad of rotation (the integrators' stable range)
+        wmax = float(np.max(np.linalg.norm(m.w, axis=1)))
+        step = float(np.diff(m.t).max()) / 50.0
+        opts.setdefault("inertia", np.diag([1.0, 1.5, 2.0]))
+        opts.setdefault("step", min(step, S.STABLE_TURN / wmax) if wmax > 0.0 else step)
+    return opts
+
+
+def _tolerance(m, shift=0.0, steps=1.0):
+    """Attitude (rad) and rate (rad/s) tolerances for an invariance that holds
+    exactly in real arithmetic.
+
+    Conditioning: a time of magnitude |t| is known to eps |t|, an interval T
+    therefore to eps |t| / T (relative); an interval turning by ``a`` rad
+    turns the attitude by that relative error times ``1 + a``; an integration
+    accumulates its rounding over ``steps`` steps. Rates are attitude
+    derivatives over an interval, hence the division by T_min.
+    """
+    T = np.diff(m.t)
+    tmax = float(np.max(np.abs(m.t))) + abs(shift)
+    cond = (1.0 + tmax / T.min()) * (1.0 + m.max_angle) * steps
+    ang = ROUNDING * cond
+    rate = ang * (1.0 + m.max_angle) / T.min()
+    return ang, rate
+
+
+def _variant_motion(var, draw, **kw):
+    rates = True if var.needs_w else (False if var.no_w else draw(st.booleans()))
+    if var.method == "propagate":
+        kw.setdefault("max_angle", S.PROPAGATE_MAX_ANGLE)
+    return draw(S.motions(rates=rates, **kw))
+
+
+# ---------------------------------------------------------------------------
+# Finite unit output or ValueError, never anything else
+
+def _run_case(case, call):
+    note(f"case: {case.what}, {case.variant!r}, options {case.options}")
+    try:
+        q, w = call()
+    except ValueError as exc:
+        msg = str(exc)
+        assert msg.strip(), "ValueError without a message"
+        assert case.expect_error is not False, f"valid input refused ({case.what}): {msg}"
+        return None
+    assert case.expect_error is not True, f"invalid input ({case.what}) accepted"
+    tq = np.asarray(case.tq, dtype=float)
+    assert q.shape == tq.shape + (4,) and w.shape == tq.shape + (3,)
+    _finite_unit(q, w, case.variant.unit)
+    return q, w
+
+
+@settings(max_examples=S.examples(300), deadline=None)
+@given(S.cases())
+def test_interpolate_finite_or_valueerror(case):
+    _run_case(case, lambda: interpolate(case.t, case.q, case.tq, case.w, case.variant.method,
+                                        **case.options))
+
+
+@settings(max_examples=S.examples(120), deadline=None)
+@given(S.cases(), st.data())
+def test_interpolator_finite_or_valueerror(case, data):
+    """The class, its scalar call and its plain-float segments."""
+    holder = {}
+
+    def call():
+        itp = Interpolator(case.t, case.q, case.w, case.variant.method, **case.options)
+        holder["itp"] = itp
+        return itp(case.tq)
+
+    if _run_case(case, call) is None:
+        return
+    itp = holder["itp"]
+    t = itp.t
+    # a scalar query gives shapes (4,) and (3,)
+    q1, w1 = itp(float(t[0]))
+    assert q1.shape == (4,) and w1.shape == (3,)
+    _finite_unit(q1, w1, case.variant.unit)
+    # every interval's float segment, inside its interval, and past the end
+    i = data.draw(st.integers(0, t.size - 1), label="segment")
+    seg = itp.segment(i)
+    if i < t.size - 1:
+        u = data.draw(st.floats(0.0, 1.0), label="u")
+        ts = t[i] + u * (t[i + 1] - t[i])
+    else:
+        ts = t[-1] + data.draw(st.floats(0.0, 2.0), label="beyond") * (t[-1] - t[0])
+    qs, ws = seg(float(ts))
+    _finite_unit(np.array(qs), np.array(ws), case.variant.unit)
+    # bad segment indices are refused with a ValueError
+    for bad in (-1, t.size, 1.5, True):
+        with pytest.raises(ValueError, match="`i`"):
+            itp.segment(bad)
+
+
+@settings(max_examples=S.examples(200), deadline=None)
+@given(S.propagate_cases())
+def test_propagate_finite_or_valueerror(pc):
+    kw, err, what = pc
+    note(f"case: {what}, method {kw['method']}, step {kw.get('step')}")
+    try:
+        q, w = propagate(**kw)
+    except ValueError as exc:
+        assert str(exc).strip()
+        assert err is not False, f"valid input refused ({what}): {exc}"
+        return
+    assert err is not True, f"invalid input ({what}) accepted"
+    n = np.asarray(kw["t"]).size
+    assert q.shape == (n, 4) and w.shape == (n, 3)
+    _finite_unit(q, w)
+
+
+@pytest.mark.parametrize("var", S.VARIANTS, ids=repr)
+def test_huge_sample_count(var):
+    """10**5 samples of a fast motion (a turn per 10 samples), 1000 queries and the ends."""
+    n = 100_000
+    g = np.random.default_rng(6)
+    t = np.cumsum(g.uniform(0.5, 1.5, n))
+    v = g.normal(size=3)
+    v *= 0.6 / np.linalg.norm(v)                     # rad/s, <= 0.9 rad per interval
+    q = Q.multiply(Q.normalize([0.1, 0.2, 0.3, 0.9]), Q.exp(0.5 * (t - t[0])[:, None] * v))
+    q[g.random(n) < 0.5] *= -1.0
+    w = np.broadcast_to(v, (n, 3)).copy()
+    opts = dict(var.options)
+    if var.method == "propagate":
+        opts.update(inertia=np.diag([1.0, 2.0, 2.5]), step=0.5)
+    tq = np.concatenate([t[[0, -1]], np.sort(g.uniform(t[0], t[-1], 1000))])
+    qo, wo = interpolate(t, q, tq, None if var.no_w else w, var.method, **opts)
+    _finite_unit(qo, wo, var.unit)
+
+
+# ---------------------------------------------------------------------------
+# Invariants
+
+@ONE
+@given(st.sampled_from([v for v in S.VARIANTS if v.reproduces]), st.data())
+def test_samples_reproduced(var, data):
+    m = _variant_motion(var, data.draw)
+    itp = Interpolator(m.t, m.q, m.w_arg, var.method, **_options(var, m))
+    q, w = itp(m.t)
+    ang, rate = _tolerance(m)
+    assert np.max(_angle(q, m.q)) <= ang
+    if var.rate_at_samples:
+        scale = 1.0 + np.linalg.norm(m.w, axis=1)
+        assert np.max(np.linalg.norm(w - m.w, axis=1) / scale) <= rate
+
+
+@ONE
+@given(st.sampled_from(S.VARIANTS), S.unit_quaternions(), st.booleans(), st.data())
+def test_left_invariance(var, qL, extrapolate, data):
+    """q_L (x) q_i in, q_L (x) q(t) out; body rates unchanged."""
+    m = _variant_motion(var, data.draw)
+    tq = data.draw(S.interior_queries(m.t))
+    opts = _options(var, m)
+    if extrapolate:
+        opts["extrapolate"] = True
+        span = m.t[-1] - m.t[0]
+        tq = np.concatenate([tq, [m.t[-1] + 0.3 * span, m.t[0] - 0.2 * span]])
+    q0, w0 = interpolate(m.t, m.q, tq, m.w_arg, var.method, **opts)
+    q1, w1 = interpolate(m.t, Q.multiply(qL, m.q), tq, m.w_arg, var.method, **opts)
+    steps = 100.0 if var.method == "propagate" else 1.0
+    ang, rate = _tolerance(m, steps=steps)
+    if extrapolate:     # coasting 0.3 spans from an end: the angle grows by |w| dt
+        ang *= 1.0 + m.max_angle * m.t.size
+    assert np.max(_angle(q1, Q.multiply(qL, q0))) <= ang
+    assert np.max(np.linalg.norm(w1 - w0, axis=-1)) <= rate * (1.0 + (m.t.size if extrapolate else 0))
+
+
+@ONE
+@given(st.sampled_from(S.VARIANTS), st.sampled_from([1.0, -7.25, 1e3, 1e6]) | st.floats(-1e6, 1e6),
+       st.data())
+def test_time_shift_invariance(var, shift, data):
+    m = _variant_motion(var, data.draw)
+    tq = data.draw(S.interior_queries(m.t))
+    opts = _options(var, m)
+    q0, w0 = interpolate(m.t, m.q, tq, m.w_arg, var.method, **opts)
+    q1, w1 = interpolate(m.t + shift, m.q, tq + shift, m.w_arg, var.method, **opts)
+    steps = 100.0 if var.method == "propagate" else 1.0
+    ang, rate = _tolerance(m, shift, steps)
+    note(f"tolerances {ang:.3g} rad, {rate:.3g} rad/s")
+    assert np.max(_angle(q1, q0)) <= ang
+    assert np.max(np.linalg.norm(w1 - w0, axis=-1)) <= rate
+
+
+@ONE
+@given(st.sampled_from([v for v in S.VARIANTS if v.symmetric]), st.data())
+def test_time_reversal(var, data):
+    """Samples (-t, q, -w) in reverse order: the same attitude at -tq, rate negated."""
+    m = _variant_motion(var, data.draw)
+    tq = data.draw(S.interior_queries(m.t))
+    opts = _options(var, m)
+    w_rev = None if m.w_arg is None else -m.w_arg[::-1]
+    q0, w0 = interpolate(m.t, m.q, tq, m.w_arg, var.method, **opts)
+    q1, w1 = interpolate(-m.t[::-1], m.q[::-1], -tq, w_rev, var.method, **opts)
+    ang, rate = _tolerance(m)
+    assert np.max(_angle(q1, q0)) <= ang
+    assert np.max(np.linalg.norm(w1 + w0, axis=-1)) <= rate
+
+
+# ---------------------------------------------------------------------------
+# The same invariants of dynamics.propagate (left invariance, time shift;
+# it is causal: it integrates forward only, so reversal does not apply)
+
+@st.composite
+def _dynamics_runs(draw, adaptive=True):
+    kw, _, _ = draw(S.propagate_cases().filter(
+        lambda c: c[2] == "valid" and (adaptive or c[0]["method"] != "dopri5")))
+    return kw
+
+
+def _dyn_tol(kw):
+    t = np.asarray(kw["t"])
+    span = max(t[-1] - t[0], 1e-300)
+    steps = 2000.0 if kw.get("step") is None else min(2000.0, span / kw["step"] + t.size)
+    wn = float(np.linalg.norm(kw["w0"]))
+    return ROUNDING * steps * (1.0 + wn * span), ROUNDING * steps * (1.0 + wn)
+
+
+@settings(max_examples=S.examples(40), deadline=None)
+@given(_dynamics_runs(adaptive=False), S.unit_quaternions())
+def test_propagate_left_invariance(kw, qL):
+    """Fixed-step integrators only: dopri5's error norm weighs each quaternion
+    component, so rotating the frame changes its steps (and the result by up
+    to its tolerance), which is not a rounding-level invariance."""
+    q0, w0 = propagate(**kw)
+    q1, w1 = propagate(**{**kw, "q0": Q.multiply(qL, kw["q0"])})
+    ang, rate = _dyn_tol(kw)
+    assert np.max(_angle(q1, Q.multiply(qL, q0))) <= ang
+    assert np.max(np.linalg.norm(w1 - w0, axis=-1)) <= rate
+
+
+@settings(max_examples=S.examples(40), deadline=None)
+@given(_dynamics_runs(), st.sampled_from([1.0, 1e3, -3.5]))
+def test_propagate_time_shift(kw, shift):
+    tor = kw.get("torque")
+    shifted = dict(kw, t=kw["t"] + shift)
+    if isinstance(tor, tuple):
+        shifted["torque"] = (tor[0] + shift, tor[1])
+    q0, w0 = propagate(**kw)
+    q1, w1 = propagate(**shifted)
+    t = kw["t"]
+    ang, rate = _dyn_tol(kw)
+    cond = 1.0 + (np.max(np.abs(t)) + abs(shift)) / max(t[-1] - t[0], 1e-300)
+    assert np.max(_angle(q1, q0)) <= ang * cond
+    assert np.max(np.linalg.norm(w1 - w0, axis=-1)) <= rate * cond
