@@ -386,6 +386,7 @@ def test_errors(samples):
         (dict(q=q * 1.01), "usually mean a wrong column order"),
         (dict(w=w[:, :2]), f"Expected `w` to have shape ({N}, 3), got ({N}, 2)"),
         (dict(w=np.where(np.arange(N)[:, None] == 1, np.inf, w)), "`w` contains NaN or inf"),
+        (dict(w=np.where(np.arange(N)[:, None] == 1, 1e150, w)), "`w` turns by |w| T = "),
         (dict(t=t[::-1]), "`t` must be strictly increasing; decreasing values"),
         (dict(t=np.where(np.arange(N) == 3, t[2], t)), "`t` must be strictly increasing; duplicate values"),
         (dict(t=t[:1], q=q[:1], w=w[:1]), "Expected at least 2 values in `t`, got 1"),
@@ -567,6 +568,8 @@ def test_two_sample_segment_errors():
         two_sample_segment(0.0, q0, 1.0, q1, w, None, method="slerp")
     with pytest.raises(ValueError, match="Unknown `timing` 'fast'"):
         two_sample_segment(0.0, q0, 1.0, q1, method="slerp", timing="fast")
+    with pytest.raises(ValueError, match=r"`w0`/`w1` turn by \|w\| T = 1e\+150 rad"):
+        two_sample_segment(0.0, q0, 1.0, q1, w, (0.0, 1e150, 0.0))
 
 
 # ---------------------------------------------------------------------------
@@ -606,3 +609,16 @@ def test_invariants_on_random_samples(raw, rates, gaps, method):
         qs, ws = itp.segment(int(idx[k]))(float(tq[k]))
         assert_allclose(qs, qo[k], atol=1e-14)
         assert_allclose(ws, wo[k], atol=1e-13 * (1.0 + np.abs(wo[k]).max()))
+
+
+def test_diverging_integration_names_the_step():
+    """30 rad per integrator step: whatever the integrator does, the caller hears about `step`."""
+    t, q, w = [0.0, 2.0], [[0.0, 0.0, 0.0, 1.0]] * 2, [[1.0, 0.0, 300.0]] * 2
+    for method, more in (("propagate", {}), ("hermite", {"extrapolate": True})):
+        itp = Interpolator(t, q, w, method, inertia=[1.0, 1.0, 1.5], step=0.1, **more)
+        try:
+            qo, wo = itp([1.9, 4.0] if more else [1.9])
+        except ValueError as exc:
+            assert "`step` = 0.1 s is too coarse" in str(exc)
+        else:
+            assert np.all(np.isfinite(qo)) and np.all(np.isfinite(wo))

@@ -53,7 +53,7 @@ from . import _scalar as S
 from . import quaternion as Q
 from ._checks import as_array, as_query, as_times, as_vectors
 
-__all__ = ["METHODS", "TIMINGS", "MEAN_RATE", "MEAN_RATE_AUTO_ANGLE", "AMBIGUOUS_ANGLE",
+__all__ = ["METHODS", "TIMINGS", "MEAN_RATE", "MEAN_RATE_AUTO_ANGLE", "AMBIGUOUS_ANGLE", "MAX_ANGLE_PER_STEP",
            "Interpolator", "interpolate", "two_sample_segment"]
 
 #: Default of ``mean_rate`` for the rate-using methods (hermite, polynomial):
@@ -76,6 +76,11 @@ AMBIGUOUS_ANGLE = 0.9 * math.pi
 #: Below this norm of vec(q_i* q_{i+1}) the rotation axis of the relative
 #: attitude is rounding noise; the axis then comes from the rates.
 _AXIS_MIN = 1e-4
+
+#: Largest accepted rotation per sample interval from the rates, |w| T (rad).
+#: Beyond it the angle has lost its fractional turns to rounding (and such a
+#: rate is a units bug, not a motion); a ValueError names `w`.
+MAX_ANGLE_PER_STEP = 1e8
 
 #: Queries are evaluated in blocks of this many (fits the caches).
 _BLOCK = 8192
@@ -710,6 +715,19 @@ METHODS = {
 }
 
 
+def _check_turns(w, t):
+    """Refuse rates that turn more than :data:`MAX_ANGLE_PER_STEP` over an interval."""
+    wn = np.sqrt(np.einsum("ij,ij->i", w, w))
+    T = np.diff(t)
+    turn = np.maximum(wn[:-1], wn[1:]) * T
+    if turn.size and not np.max(turn) <= MAX_ANGLE_PER_STEP:
+        i = int(np.argmax(np.where(np.isfinite(turn), turn, np.inf)))
+        raise ValueError(
+            f"`w` turns by |w| T = {turn[i]:.3g} rad over interval {i} (t = {t[i]!r} .. {t[i + 1]!r}); "
+            f"more than {MAX_ANGLE_PER_STEP:g} rad per sample interval is not a usable rate "
+            "(wrong units?).")
+
+
 def _check_method(method):
     if not isinstance(method, str) or method not in METHODS:
         raise ValueError(f"Unknown `method` {method!r}; valid methods are: {', '.join(METHODS)}.")
@@ -836,6 +854,7 @@ class Interpolator:
             raise ValueError(f"Expected `q` to have shape ({N}, 4), got {q.shape}.")
         if w is not None:
             w = as_vectors(w, "w", (N, 3))
+            _check_turns(w, t)
         spec = METHODS[method]
         needs_w = spec.needs_rates or (method == "slerp" and isinstance(timing, str) and timing == "rates")
         if needs_w and w is None:
@@ -1130,13 +1149,26 @@ class _DynamicsSegment:
             self._k, self._q, self._w = 0, self.q0, self.w0
         q, w = self._q, self._w
         J, Jinv, tau = self.J, self.Jinv, self.tau
-        while self._k < k:
-            q, w = rigid_body_step(q, w, hs, tau, J, Jinv, "rkmk4")
-            self._k += 1
-        self._q, self._w = q, w
-        rest = (t - self.t0) - k * hs
-        if rest * self.direction > 0.0:
-            q, w = rigid_body_step(q, w, rest, tau, J, Jinv, "rkmk4")
+        try:
+            while self._k < k:
+                q, w = rigid_body_step(q, w, hs, tau, J, Jinv, "rkmk4")
+                self._k += 1
+            self._q, self._w = q, w
+            rest = (t - self.t0) - k * hs
+            if rest * self.direction > 0.0:
+                q, w = rigid_body_step(q, w, rest, tau, J, Jinv, "rkmk4")
+            ok = all(math.isfinite(x) for x in q + w)
+        except (ValueError, ZeroDivisionError, OverflowError) as exc:
+            ok, why = False, f" ({exc})"
+        else:
+            why = ""
+        if not ok:
+            self._k, self._q, self._w = 0, self.q0, self.w0
+            wn = math.sqrt(sum(x * x for x in self.w0))
+            raise ValueError(
+                f"The rigid-body integration from t = {self.t0!r} to {t!r} diverged{why}: "
+                f"`step` = {self.h!r} s is too coarse for |w| = {wn:.6g} rad/s "
+                f"({wn * self.h:.3g} rad per step); use a smaller `step`.")
         return q, w
 
 
@@ -1275,6 +1307,10 @@ def two_sample_segment(t0, q0, t1, q1, w0=None, w1=None, method="hermite", *,
         w1 = tuple(float(v) for v in w1)
         if len(w0) != 3 or len(w1) != 3 or not all(math.isfinite(v) for v in w0 + w1):
             raise ValueError(f"`w0` and `w1` must be 3 finite numbers (rad/s); got {w0!r}, {w1!r}.")
+        turn = max(math.sqrt(sum(v * v for v in w0)), math.sqrt(sum(v * v for v in w1))) * (t1 - t0)
+        if not turn <= MAX_ANGLE_PER_STEP:
+            raise ValueError(f"`w0`/`w1` turn by |w| T = {turn:.3g} rad over the interval; more than "
+                             f"{MAX_ANGLE_PER_STEP:g} rad is not a usable rate (wrong units?).")
     needs = method == "hermite" or (method == "slerp" and timing == "rates")
     if needs and not rates:
         what = "method='slerp' with timing='rates'" if method == "slerp" else f"method={method!r}"
