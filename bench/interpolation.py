@@ -36,7 +36,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 from test_interpolation import coning  # noqa: E402
 
 from attitude_fmu import _scalar  # noqa: E402
-from attitude_fmu.interpolation import Interpolator, two_sample_segment  # noqa: E402
+from attitude_fmu.interpolation import Interpolator, float_segment, two_sample_segment  # noqa: E402
 
 BUDGET = 5.0
 
@@ -135,6 +135,11 @@ def main(argv=None):
         t_slow = min(timeit.repeat(lambda: Interpolator(t[:2], q[:2], w[:2] if rates else None, method,
                                                         **opts).segment(0), number=nb, repeat=3)) / nb
         print(f"| {label(method, opts, rates)} | {t_fast * 1e6:.1f} | {t_slow * 1e6:.0f} | {t_slow / t_fast:.0f} |")
+    t4, q4 = t[:4].tolist(), [tuple(x) for x in q[:4].tolist()]
+    t_fast = min(timeit.repeat(lambda: float_segment(t4, q4, 1, None, "squad"), number=nb * 10, repeat=3)) / (nb * 10)
+    t_slow = min(timeit.repeat(lambda: Interpolator(t[:4], q[:4], None, "squad").segment(1),
+                               number=nb, repeat=3)) / nb
+    print(f"| squad, 4 samples (float_segment) | {t_fast * 1e6:.1f} | {t_slow * 1e6:.0f} | {t_slow / t_fast:.0f} |")
     return 1 if failed else 0
 
 

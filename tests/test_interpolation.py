@@ -622,3 +622,33 @@ def test_diverging_integration_names_the_step():
             assert "`step` = 0.1 s is too coarse" in str(exc)
         else:
             assert np.all(np.isfinite(qo)) and np.all(np.isfinite(wo))
+
+
+@pytest.mark.parametrize("rates", [False, True])
+def test_float_segment_squad_is_the_interpolator_segment(rates, rng):
+    from attitude_fmu.interpolation import float_segment
+    for N in (2, 3, 4, 6):
+        t = np.cumsum(rng.uniform(0.2, 1.0, N))
+        q, w = coning(t)
+        q = q * rng.choice([-1.0, 1.0], size=(N, 1))
+        ww = w if rates else None
+        itp = Interpolator(t, q, ww, "squad")
+        for i in range(N - 1):
+            a = itp.segment(i)
+            b = float_segment(t.tolist(), q.tolist(), i, None if ww is None else ww.tolist(), "squad")
+            assert a.ambiguous == b.ambiguous
+            for x in np.linspace(t[i], t[i + 1], 7):
+                qa, wa = a(x)
+                qb, wb = b(x)
+                assert_allclose(qb, qa, rtol=0, atol=SEGMENT_EXACT * 8)
+                assert_allclose(wb, wa, rtol=0, atol=SEGMENT_EXACT * 64)
+    # the other methods go through two_sample_segment, with the same sign chain
+    for method, ww in (("hermite", w), ("slerp", None), ("linear", w)):
+        itp = Interpolator(t, q, ww, method)
+        for i in range(N - 1):
+            x = t[i] + 0.3 * (t[i + 1] - t[i])
+            assert_allclose(float_segment(t, q, i, ww, method)(x)[0], itp.segment(i)(x)[0], atol=1e-15 * 4)
+    with pytest.raises(ValueError, match=r"`i` must be an interval index in \[0, 4\]"):
+        float_segment(t, q, 5, None, "squad")
+    with pytest.raises(ValueError, match="method='squad' takes no options"):
+        float_segment(t, q, 1, None, "squad", timing="smoothstep")

@@ -54,7 +54,7 @@ from . import quaternion as Q
 from ._checks import as_array, as_query, as_times, as_vectors
 
 __all__ = ["METHODS", "TIMINGS", "MEAN_RATE", "MEAN_RATE_AUTO_ANGLE", "AMBIGUOUS_ANGLE", "MAX_ANGLE_PER_STEP",
-           "Interpolator", "interpolate", "two_sample_segment"]
+           "Interpolator", "interpolate", "two_sample_segment", "float_segment"]
 
 #: Default of ``mean_rate`` for the rate-using methods (hermite, polynomial):
 #: ``"auto"`` removes the mean rotation only on intervals that turn by more
@@ -1420,6 +1420,115 @@ def two_sample_segment(t0, q0, t1, q1, w0=None, w1=None, method="hermite", *,
                        None if PB is None else tuple(tuple(x) for x in PB[::-1]),
                        th if PB is not None else 0.0, V1, tim, bool(normalize) if method != "slerp" else True)
     seg.ambiguous = bool(ambiguous)
+    return seg
+
+
+def _branch_s(qa, qb, T, wa, wb):
+    """Float twin of :func:`_branches` for one interval: (phi, flip)."""
+    d = S.qmul(S.qconj(qa), qb)
+    if wa is None:
+        flip = d[3] < 0.0
+        lx, ly, lz = S.qlog(tuple(-x for x in d) if flip else d)
+        return (2.0 * lx, 2.0 * ly, 2.0 * lz), flip
+    h = 0.25 * T
+    m1 = S.qmul(qa, S.qexp((h * wa[0], h * wa[1], h * wa[2])))
+    m2 = S.qmul(qb, S.qexp((-h * wb[0], -h * wb[1], -h * wb[2])))
+    sign = -1.0 if (m1[0] * m2[0] + m1[1] * m2[1] + m1[2] * m2[2] + m1[3] * m2[3]) < 0.0 else 1.0
+    hT = 0.5 * T
+    pred = (hT * (wa[0] + wb[0]), hT * (wa[1] + wb[1]), hT * (wa[2] + wb[2]))
+    return _nearest_branch_s(d, pred, sign)
+
+
+def float_segment(t, q, i, w=None, method="hermite", **options):
+    """The segment of interval ``i`` of ``Interpolator(t, q, w, method, **options)``, built on floats.
+
+    For the methods whose interval depends on a few samples: ``linear``,
+    ``slerp`` and ``hermite`` (samples i and i+1, see
+    :func:`two_sample_segment`) and ``squad`` (samples i-1 .. i+2, those of
+    ``t`` that exist). Pass only the samples around the interval: the cost
+    grows with ``i`` (the sign chain from ``q[0]``, which the output's sign
+    follows, as the Interpolator's). Equal to the :class:`Interpolator`
+    segment to a few ulps (tested); tens of us instead of a few hundred.
+
+    Parameters
+    ----------
+    t : sequence of float, length N >= 2
+        Sample times (s), strictly increasing.
+    q : sequence of N sequences of 4 floats
+        Attitudes ``(x, y, z, w)``, scalar last.
+    i : int
+        Interval index, ``0 <= i <= N - 2``.
+    w : sequence of N sequences of 3 floats, optional
+        Body rates (rad/s).
+    method, **options
+        As for :class:`Interpolator` (``squad`` takes none).
+    """
+    N = len(t)
+    if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i <= N - 2:
+        raise ValueError(f"`i` must be an interval index in [0, {N - 2}]; got {i!r}.")
+    if method != "squad":
+        qi = _unit_s(q[0], "q[0]")
+        for k in range(i):             # the sign chain up to sample i, as the Interpolator makes it
+            qb = _unit_s(q[k + 1], f"q[{k + 1}]")
+            wa = None if w is None else tuple(float(v) for v in w[k])
+            wb = None if w is None else tuple(float(v) for v in w[k + 1])
+            _, flip = _branch_s(qi, qb, float(t[k + 1]) - float(t[k]), wa, wb)
+            qi = (-qb[0], -qb[1], -qb[2], -qb[3]) if flip else qb
+        return two_sample_segment(t[i], qi, t[i + 1], q[i + 1],
+                                  None if w is None else w[i], None if w is None else w[i + 1],
+                                  method, **options)
+    if options:
+        raise ValueError(f"method='squad' takes no options; got {sorted(options)}.")
+    lo, hi = max(0, i - 1), min(N - 1, i + 2)
+    ts = [float(x) for x in t[lo:hi + 1]]
+    if not all(math.isfinite(x) for x in ts) or any(b <= a for a, b in zip(ts, ts[1:])):
+        raise ValueError(f"`t` must be finite and strictly increasing; got {ts!r}.")
+    # the chain from the first sample of the whole list, as the Interpolator makes it
+    qs = [_unit_s(q[0], "q[0]")]
+    ws = None if w is None else [tuple(float(v) for v in x) for x in w[:hi + 1]]
+    if ws is not None:
+        T_all = [float(t[k + 1]) - float(t[k]) for k in range(hi)]
+        for k in range(hi):
+            turn = max(math.sqrt(sum(v * v for v in ws[k])), math.sqrt(sum(v * v for v in ws[k + 1]))) * T_all[k]
+            if not turn <= MAX_ANGLE_PER_STEP:
+                raise ValueError(f"`w` turns by |w| T = {turn:.3g} rad over interval {k}; more than "
+                                 f"{MAX_ANGLE_PER_STEP:g} rad is not a usable rate (wrong units?).")
+    phis = []
+    amb = False
+    for k in range(hi):
+        qb = _unit_s(q[k + 1], f"q[{k + 1}]")
+        T = float(t[k + 1]) - float(t[k])
+        phi, flip = _branch_s(qs[k], qb, T, None if ws is None else ws[k], None if ws is None else ws[k + 1])
+        if k == i:
+            d = S.qmul(S.qconj(qs[k]), qb)
+            sd = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            amb = 2.0 * math.atan2(sd, abs(d[3])) > AMBIGUOUS_ANGLE
+            if ws is not None:
+                amb = amb or max(math.sqrt(sum(v * v for v in ws[k])),
+                                 math.sqrt(sum(v * v for v in ws[k + 1]))) * T > math.pi
+        qs.append((-qb[0], -qb[1], -qb[2], -qb[3]) if flip else qb)
+        phis.append(phi)
+    tt = [float(x) for x in t[:hi + 1]]
+    Ts = [tt[k + 1] - tt[k] for k in range(hi)]
+    vel = [(p[0] / T, p[1] / T, p[2] / T) for p, T in zip(phis, Ts)]
+
+    def omega(j):                       # twin of _Squad's Om at sample j
+        if j == 0:
+            return vel[0]
+        if j == N - 1:
+            return vel[N - 2]
+        Ta, Tb = Ts[j - 1], Ts[j]
+        return tuple((Tb * vel[j - 1][k] + Ta * vel[j][k]) / (Ta + Tb) for k in range(3))
+    T = Ts[i]
+    phi = phis[i]
+    Oa, Ob = omega(i), omega(i + 1)
+    L0 = tuple(0.25 * (T * Oa[k] - phi[k]) for k in range(3))
+    L1 = tuple(0.25 * (phi[k] - T * Ob[k]) for k in range(3))
+    a = S.qmul(qs[i], S.qexp(L0))
+    b = S.qmul(qs[i + 1], S.qexp(L1))
+    psi, _ = _nearest_branch_s(S.qmul(S.qconj(a), b), phi, 1.0)
+    seg = _SquadSegment(tt[i], T, qs[i], phi, a, psi)
+    seg.ambiguous = bool(amb)
     return seg
 
 
