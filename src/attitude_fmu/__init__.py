@@ -7,17 +7,8 @@ reference-to-body attitude (``v_ref = R(q) v_body``), body rates in body axes
 
 __version__ = "0.1.0"
 
-from . import quaternion  # noqa: F401
+from . import quaternion
+from .dynamics import propagate
+from .interpolation import Interpolator, interpolate
 
-__all__ = ["quaternion"]
-
-try:  # filled in as the modules land
-    from .interpolation import Interpolator, interpolate  # noqa: F401
-    __all__ += ["Interpolator", "interpolate"]
-except ImportError:  # pragma: no cover
-    pass
-try:
-    from .dynamics import propagate  # noqa: F401
-    __all__ += ["propagate"]
-except ImportError:  # pragma: no cover
-    pass
+__all__ = ["quaternion", "interpolate", "Interpolator", "propagate"]
