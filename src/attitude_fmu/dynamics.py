@@ -61,6 +61,7 @@ __all__ = [
     "angular_momentum",
     "rotational_energy",
     "norm_error",
+    "DivergenceError",
 ]
 
 #: Every integrator :func:`propagate` accepts.
@@ -75,6 +76,55 @@ FIXED_STEP_METHODS = ("rk4", "rkmk4", "splitting")
 DEFAULT_STEP = 0.01
 #: How torque samples ``(t_tau, tau)`` are held between their times.
 TORQUE_HOLDS = ("zoh", "linear")
+
+
+
+class DivergenceError(ValueError):
+    """A fixed-step integration blew up: the step is too coarse for the rate.
+
+    A ``ValueError`` (the input, ``step``, is what must change) that names
+    the span, the step and the rotation per step. Explicit Runge-Kutta
+    methods lose stability past a few rad per step.
+    """
+
+    def __init__(self, t0, t1, step, w0, cause=None):
+        wn = math.sqrt(sum(float(x) * float(x) for x in w0))
+        self.cause = cause
+        why = f" ({cause})" if cause else ""
+        super().__init__(
+            f"The rigid-body integration from t = {t0!r} to {t1!r} diverged{why}: "
+            f"`step` = {step!r} s is too coarse for |w| = {wn:.6g} rad/s "
+            f"({wn * step:.3g} rad per step); use a smaller `step`.")
+
+
+def _finite(q, w):
+    return (math.isfinite(q[0] + q[1] + q[2] + q[3])
+            and math.isfinite(w[0] + w[1] + w[2]))
+
+
+def fixed_steps(stepper_name, t, q, w, h, n, tau, J, Jinv, w0=None, t0=None):
+    """``n`` steps of ``h`` from ``(q, w)`` at ``t`` on plain floats, checked.
+
+    The one loop of fixed steps shared by :func:`propagate` and the
+    interpolation's dynamics segments. Raises :class:`DivergenceError` as
+    soon as the state stops being finite (or the arithmetic fails on it),
+    instead of returning NaN or an ``OverflowError``.
+    """
+    stepper = _STEPPERS[stepper_name]
+    try:
+        for j in range(n):
+            q, w = stepper(t + j * h, q, w, h, tau, J, Jinv)
+            if not _finite(q, w):
+                raise DivergenceError(t if t0 is None else t0, t + n * h, abs(h),
+                                      w if w0 is None else w0)
+    except (ArithmeticError, ValueError) as exc:
+        if isinstance(exc, DivergenceError) or not (
+                isinstance(exc, ArithmeticError) or str(exc) == "math domain error"):
+            raise  # a torque callable's own ValueError passes unchanged
+        raise DivergenceError(t if t0 is None else t0, t + n * h, abs(h),
+                              w if w0 is None else w0, exc) from None
+    return q, w
+
 
 # ---------------------------------------------------------------------------
 # Plain-float building blocks (tuples of floats; no numpy)
@@ -526,7 +576,7 @@ _RHS_PER_STEP = {"rk4": 4, "rkmk4": 4, "splitting": 0}
 
 
 def _propagate_fixed(method, q, w, t, torque, step, J, Jinv, stats):
-    stepper = _STEPPERS[method]
+    w0 = w
     grid, out_index = _segments(t, torque.breaks)
     Q = np.empty((t.size, 4))
     W = np.empty((t.size, 3))
@@ -536,8 +586,7 @@ def _propagate_fixed(method, q, w, t, torque, step, J, Jinv, stats):
         tau = torque.piece(a, b)
         n = max(1, math.ceil((b - a) / step * (1.0 - 1e-12)))
         h = (b - a) / n
-        for j in range(n):
-            q, w = stepper(a + j * h, q, w, h, tau, J, Jinv)
+        q, w = fixed_steps(method, a, q, w, h, n, tau, J, Jinv, w0=w0, t0=grid[0])
         nsteps += n
         k = out_index.get(b)
         if k is not None:

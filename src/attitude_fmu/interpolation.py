@@ -52,6 +52,7 @@ import numpy as np
 from . import _scalar as S
 from . import quaternion as Q
 from ._checks import as_array, as_query, as_times, as_vectors
+from .dynamics import DEFAULT_STEP, DivergenceError, fixed_steps, scalar_inertia
 
 __all__ = ["METHODS", "TIMINGS", "MEAN_RATE", "MEAN_RATE_AUTO_ANGLE", "AMBIGUOUS_ANGLE", "MAX_ANGLE_PER_STEP",
            "Interpolator", "interpolate", "two_sample_segment", "float_segment"]
@@ -1140,7 +1141,6 @@ class _DynamicsSegment:
         self._k, self._q, self._w = 0, q0, w0
 
     def __call__(self, t):
-        from .dynamics import rigid_body_step
         t = float(t)
         hs = self.h * self.direction
         x = (t - self.t0) / hs
@@ -1150,25 +1150,16 @@ class _DynamicsSegment:
         q, w = self._q, self._w
         J, Jinv, tau = self.J, self.Jinv, self.tau
         try:
-            while self._k < k:
-                q, w = rigid_body_step(q, w, hs, tau, J, Jinv, "rkmk4")
-                self._k += 1
+            if self._k < k:
+                q, w = fixed_steps("rkmk4", self.t0 + self._k * hs, q, w, hs, k - self._k, tau, J, Jinv)
+                self._k = k
             self._q, self._w = q, w
             rest = (t - self.t0) - k * hs
             if rest * self.direction > 0.0:
-                q, w = rigid_body_step(q, w, rest, tau, J, Jinv, "rkmk4")
-            ok = all(math.isfinite(x) for x in q + w)
-        except (ValueError, ZeroDivisionError, OverflowError) as exc:
-            ok, why = False, f" ({exc})"
-        else:
-            why = ""
-        if not ok:
+                q, w = fixed_steps("rkmk4", t - rest, q, w, rest, 1, tau, J, Jinv)
+        except DivergenceError as exc:
             self._k, self._q, self._w = 0, self.q0, self.w0
-            wn = math.sqrt(sum(x * x for x in self.w0))
-            raise ValueError(
-                f"The rigid-body integration from t = {self.t0!r} to {t!r} diverged{why}: "
-                f"`step` = {self.h!r} s is too coarse for |w| = {wn:.6g} rad/s "
-                f"({wn * self.h:.3g} rad per step); use a smaller `step`.")
+            raise DivergenceError(self.t0, t, self.h, self.w0, exc.cause) from None
         return q, w
 
 
@@ -1186,7 +1177,6 @@ class _Propagation:
     """Method ``propagate``: interval i integrates the dynamics from sample i (C0 at best)."""
 
     def __init__(self, itp, Qc):
-        from .dynamics import DEFAULT_STEP, scalar_inertia
         J, Jinv = scalar_inertia(itp.inertia)
         tau = (0.0, 0.0, 0.0) if itp.torque is None else tuple(float(x) for x in itp.torque)
         h = DEFAULT_STEP if itp.step is None else itp.step
@@ -1206,7 +1196,6 @@ class _Propagation:
 
 
 def _dynamics_segment(itp, t0, q0, w0, direction):
-    from .dynamics import DEFAULT_STEP, scalar_inertia
     J, Jinv = scalar_inertia(itp.inertia)
     tau = (0.0, 0.0, 0.0) if itp.torque is None else tuple(float(x) for x in itp.torque)
     h = DEFAULT_STEP if itp.step is None else itp.step
