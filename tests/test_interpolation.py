@@ -87,14 +87,21 @@ def test_registry_lists_every_method():
 # ---------------------------------------------------------------------------
 # Samples, exactness
 
-@pytest.mark.parametrize("method,opts,rates", VARIANTS, ids=IDS)
+def _least_squares(method, opts, rates):
+    need = (opts.get("degree", 0) + 1) // (2 if rates else 1)
+    return method == "polynomial" and opts.get("window", 0) > need
+
+
+# least squares does not pass through the samples (by design): see the noise test below
+INTERPOLATING = [v for v in VARIANTS if not _least_squares(*v)]
+
+
+@pytest.mark.parametrize("method,opts,rates", INTERPOLATING,
+                         ids=[i for i, v in zip(IDS, VARIANTS) if not _least_squares(*v)])
 def test_samples_reproduced(method, opts, rates, samples):
     t, q, w = samples
     itp = make(method, opts, rates, t, q, w)
     qo, wo = itp(t)
-    need = (opts.get("degree", 0) + 1) // (2 if rates else 1)
-    if method == "polynomial" and opts.get("window", 0) > need:
-        pytest.skip("least squares does not pass through the samples (by design)")
     if opts.get("normalize", True):
         assert_allclose(np.linalg.norm(qo, axis=-1), 1.0, atol=4e-16)
     assert np.max(Q.angle_between(qo, q)) < SAMPLE_ANGLE
@@ -103,6 +110,29 @@ def test_samples_reproduced(method, opts, rates, samples):
         assert Q.angle_between(np.array(itp.segment(i - 1)(t[i])[0]), q[i]) < SAMPLE_ANGLE
     if rates and method in ("hermite", "polynomial"):
         assert_allclose(wo, w, atol=SAMPLE_RATE)
+
+
+@pytest.mark.parametrize("rates", [False, True])
+def test_least_squares_window_smooths_noisy_samples(rates):
+    """The design: an order below the number of points no longer preserves the
+    samples; on noisy telemetry that is the point (it averages the noise)."""
+    rng = np.random.default_rng(5)
+    T = 0.05                                              # s: the cubic's model error ~1e-5 rad
+    t = np.arange(0.0, 12.01, T)
+    q, w = coning(t)
+    noise = 1e-3                                          # rad per axis, per sample
+    qn = Q.multiply(q, Q.from_rotvec(rng.normal(scale=noise, size=(t.size, 3))))
+    wn = w + rng.normal(scale=noise / T, size=w.shape) if rates else None
+    tq = np.linspace(2.0, 10.0, 2001)                     # interior: full windows
+    truth = coning(tq)[0]
+    exact = Interpolator(t, qn, wn, "polynomial", degree=3)
+    fit = Interpolator(t, qn, wn, "polynomial", degree=3, window=20)
+    e_exact = np.sqrt(np.mean(Q.angle_between(exact(tq)[0], truth) ** 2))
+    e_fit = np.sqrt(np.mean(Q.angle_between(fit(tq)[0], truth) ** 2))
+    assert e_exact > 0.5 * noise                          # interpolation follows the noise
+    # 4 coefficients from 20 points: white noise drops by ~sqrt(4/20) = 0.45
+    # (measured 0.41 without rates, 0.35 with)
+    assert e_fit < 0.5 * e_exact
 
 
 def test_slerp_exact_on_constant_spin():
