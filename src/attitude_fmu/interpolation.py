@@ -97,18 +97,6 @@ _IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
 # --------------------------------------------------------------------------
 # Small numpy helpers on quaternion arrays (..., 4)
 
-def _mulq(p, q):
-    """Hamilton product (the arithmetic of :func:`quaternion.multiply`, without its axis moves)."""
-    px, py, pz, pw = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
-    qx, qy, qz, qw = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
-    out[..., 0] = pw * qx + px * qw + py * qz - pz * qy
-    out[..., 1] = pw * qy - px * qz + py * qw + pz * qx
-    out[..., 2] = pw * qz + px * qy - py * qx + pz * qw
-    out[..., 3] = pw * qw - px * qx - py * qy - pz * qz
-    return out
-
-
 def _conv(a, b):
     """Coefficients of the quaternion product of two polynomials.
 
@@ -118,7 +106,7 @@ def _conv(a, b):
     nb = b.shape[1]
     out = np.zeros((K, na + nb - 1, 4))
     for i in range(na):
-        out[:, i:i + nb] += _mulq(a[:, i:i + 1], b)
+        out[:, i:i + nb] += Q.multiply(a[:, i:i + 1], b)
     return out
 
 
@@ -234,7 +222,7 @@ def _branches(q, w, t):
         The pi/T rule.
     """
     T = np.diff(t)
-    d = _mulq(Q.conjugate(q[:-1]), q[1:])
+    d = Q.multiply(Q.conjugate(q[:-1]), q[1:])
     v = d[:, :3]
     s = np.sqrt(np.einsum("ij,ij->i", v, v))
     c = d[:, 3]
@@ -247,8 +235,8 @@ def _branches(q, w, t):
         ambiguous |= np.maximum(wn[:-1], wn[1:]) * T > math.pi
         # the sign of q_{i+1}: where the attitudes coasted half a step from
         # both ends meet; the turns: from the mean of the end rates
-        m1 = _mulq(q[:-1], Q.exp(0.25 * T[:, None] * w[:-1]))
-        m2 = _mulq(q[1:], Q.exp(-0.25 * T[:, None] * w[1:]))
+        m1 = Q.multiply(q[:-1], Q.exp(0.25 * T[:, None] * w[:-1]))
+        m2 = Q.multiply(q[1:], Q.exp(-0.25 * T[:, None] * w[1:]))
         sign = np.where(np.einsum("ij,ij->i", m1, m2) < 0.0, -1.0, 1.0)
         phi, flip = _nearest_branch(d, 0.5 * T[:, None] * (w[:-1] + w[1:]), sign)
     signs = np.concatenate([[1.0], np.cumprod(np.where(flip, -1.0, 1.0))])
@@ -277,14 +265,14 @@ class _Form:
         self.normalize = normalize
         self.timing = timing
         th = 0.5 * np.sqrt(np.einsum("ij,ij->i", phi, phi))
-        PA = p if A is None else _mulq(A[:, None, :], p)
+        PA = p if A is None else Q.multiply(A[:, None, :], p)
         self.PA = np.ascontiguousarray(PA.transpose(1, 2, 0))
         if np.any(th > 0.0):
             e = phi / np.where(th > 0.0, 2.0 * th, 1.0)[:, None]
-            B = _mulq(A, _pure(e))
-            self.PB = np.ascontiguousarray(_mulq(B[:, None, :], p).transpose(1, 2, 0))
+            B = Q.multiply(A, _pure(e))
+            self.PB = np.ascontiguousarray(Q.multiply(B[:, None, :], p).transpose(1, 2, 0))
             self.theta = th
-            V1 = _conv(Q.conjugate(p), _mulq(_pure(phi)[:, None, :], p))[..., :3]
+            V1 = _conv(Q.conjugate(p), Q.multiply(_pure(phi)[:, None, :], p))[..., :3]
             self.V1 = np.ascontiguousarray(V1.transpose(1, 2, 0))
         else:
             self.PB = self.theta = self.V1 = None
@@ -447,15 +435,15 @@ def _residuals(t, Qc, w, A, phi, iv, win):
     u = (t[win] - t[iv, None]) / T[:, None]
     if A is None:
         r = Qc[win]
-        dr = None if w is None else 0.5 * _mulq(r, _pure(T[:, None, None] * w[win]))
+        dr = None if w is None else 0.5 * Q.multiply(r, _pure(T[:, None, None] * w[win]))
         return u, r, dr
     ph = phi[iv]
     E = Q.exp(-0.5 * u[..., None] * ph[:, None, :])
-    r = _mulq(E, _mulq(Q.conjugate(A[iv])[:, None, :], Qc[win]))
+    r = Q.multiply(E, Q.multiply(Q.conjugate(A[iv])[:, None, :], Qc[win]))
     dr = None
     if w is not None:
-        dr = 0.5 * (_mulq(r, _pure(T[:, None, None] * w[win]))
-                    - _mulq(_pure(ph)[:, None, :], r))
+        dr = 0.5 * (Q.multiply(r, _pure(T[:, None, None] * w[win]))
+                    - Q.multiply(_pure(ph)[:, None, :], r))
     return u, r, dr
 
 
@@ -508,10 +496,10 @@ class _Squad:
             Om[1:-1] = (Tb * vel[:-1] + Ta * vel[1:]) / (Ta + Tb)
         L0 = 0.25 * (T[:, None] * Om[:-1] - phi)     # log(q_i* a_i)
         L1 = 0.25 * (phi - T[:, None] * Om[1:])      # log(q_{i+1}* b_{i+1})
-        a = _mulq(Qc[:-1], Q.exp(L0))
-        b = _mulq(Qc[1:], Q.exp(L1))
+        a = Q.multiply(Qc[:-1], Q.exp(L0))
+        b = Q.multiply(Qc[1:], Q.exp(L1))
         # psi: rotation a -> b on the branch nearest phi (b* a differs from phi by little)
-        psi, _ = _nearest_branch(_mulq(Q.conjugate(a), b), phi, np.ones(N - 1))
+        psi, _ = _nearest_branch(Q.multiply(Q.conjugate(a), b), phi, np.ones(N - 1))
         self.t0 = t[:-1]
         self.T = T
         self.A = Qc[:-1].T.copy()
@@ -534,15 +522,6 @@ class _Squad:
                              tuple(self.a[:, i].tolist()), tuple(self.psi[:, i].tolist()))
 
 
-def _mul(p, q):
-    px, py, pz, pw = p
-    qx, qy, qz, qw = q
-    return (pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw,
-            pw * qw - px * qx - py * qy - pz * qz)
-
-
 def _squad_eval(xp, A, phi, a, psi, u, T):
     """squad attitude and rate over arrays of queries (``xp = np``; :func:`_squad_eval_s`
     is its float twin, kept in step with it by tests/test_interpolation.py)."""
@@ -560,13 +539,13 @@ def _squad_eval(xp, A, phi, a, psi, u, T):
         sc = where(small, 1.0 - n2 / 6.0 + n2 * n2 / 120.0, sin(n) / where(small, 1.0, n))
         return (x * sc, y * sc, z * sc, cos(n))
 
-    S1 = _mul(A, exph(phi, u))
-    S2 = _mul(a, exph(psi, u))
-    D = _mul((-S1[0], -S1[1], -S1[2], S1[3]), S2)
+    S1 = S.qmul(A, exph(phi, u))
+    S2 = S.qmul(a, exph(psi, u))
+    D = S.qmul((-S1[0], -S1[1], -S1[2], S1[3]), S2)
     hp = (0.5 * phi[0], 0.5 * phi[1], 0.5 * phi[2], 0.0 * u)
     hs = (0.5 * psi[0], 0.5 * psi[1], 0.5 * psi[2], 0.0 * u)
-    m1 = _mul(hp, D)
-    m2 = _mul(D, hs)
+    m1 = S.qmul(hp, D)
+    m2 = S.qmul(D, hs)
     Dd = tuple(m2[k] - m1[k] for k in range(4))
     vx, vy, vz, c = D
     s = sqrt(vx * vx + vy * vy + vz * vz)
@@ -591,10 +570,10 @@ def _squad_eval(xp, A, phi, a, psi, u, T):
     xx = x[0] * xd[0] + x[1] * xd[1] + x[2] * xd[2]
     E = (x[0] * sinc, x[1] * sinc, x[2] * sinc, cos(an))
     Ed = tuple(xd[k] * sinc + x[k] * xx * K for k in range(3)) + (-sinc * xx,)
-    q = _mul(S1, E)
+    q = S.qmul(S1, E)
     Ec = (-E[0], -E[1], -E[2], E[3])
-    r1 = _mul(Ec, _mul((phi[0], phi[1], phi[2], 0.0 * u), E))
-    r2 = _mul(Ec, Ed)
+    r1 = S.qmul(Ec, S.qmul((phi[0], phi[1], phi[2], 0.0 * u), E))
+    r2 = S.qmul(Ec, Ed)
     w = tuple((r1[k] + 2.0 * r2[k]) / T for k in range(3))
     if xp is np:
         return np.stack(q), np.stack(w)
@@ -605,22 +584,8 @@ def _squad_eval_s(A, phi, a, psi, hp, hs, u, T):
     """Float twin of :func:`_squad_eval` (same operations, without the array plumbing)."""
     qmul = S.qmul
     h2 = 0.5 * u
-    x, y, z = h2 * phi[0], h2 * phi[1], h2 * phi[2]
-    n = math.sqrt(x * x + y * y + z * z)
-    if n < 1e-4:
-        n2 = n * n
-        sc = 1.0 - n2 / 6.0 + n2 * n2 / 120.0
-    else:
-        sc = math.sin(n) / n
-    S1 = qmul(A, (x * sc, y * sc, z * sc, math.cos(n)))
-    x, y, z = h2 * psi[0], h2 * psi[1], h2 * psi[2]
-    n = math.sqrt(x * x + y * y + z * z)
-    if n < 1e-4:
-        n2 = n * n
-        sc = 1.0 - n2 / 6.0 + n2 * n2 / 120.0
-    else:
-        sc = math.sin(n) / n
-    S2 = qmul(a, (x * sc, y * sc, z * sc, math.cos(n)))
+    S1 = qmul(A, S.qexp((h2 * phi[0], h2 * phi[1], h2 * phi[2])))
+    S2 = qmul(a, S.qexp((h2 * psi[0], h2 * psi[1], h2 * psi[2])))
     D = qmul((-S1[0], -S1[1], -S1[2], S1[3]), S2)
     m1 = qmul(hp, D)
     m2 = qmul(D, hs)
@@ -692,7 +657,7 @@ class _CoastSegment:
 
 def _coast(q0, w0, dt):
     """numpy twin of :class:`_CoastSegment`: q (M, 4), w (M, 3)."""
-    qq = _mulq(q0, Q.exp(0.5 * dt[:, None] * w0))
+    qq = Q.multiply(q0, Q.exp(0.5 * dt[:, None] * w0))
     return qq, np.broadcast_to(w0, (len(dt), 3)).copy()
 
 
@@ -968,7 +933,7 @@ class Interpolator:
                              f"{', '.join(TIMINGS)}, or a callable f(u) with f(0)=0, f(1)=1.")
         # p = 1, corrected by a tiny linear term where phi could not join the
         # samples exactly (rotations within 1e-4 rad of whole turns).
-        end = _mulq(Q.exp(-0.5 * phi), _mulq(Q.conjugate(A), Qc[1:]))
+        end = Q.multiply(Q.exp(-0.5 * phi), Q.multiply(Q.conjugate(A), Qc[1:]))
         if np.max(np.abs(end - _IDENTITY)) > 1e-13:
             p = np.stack([np.broadcast_to(_IDENTITY, (K, 4)), end - _IDENTITY], axis=1)
         else:
