@@ -310,7 +310,9 @@ VARIANTS = [
     Variant("polynomial", {"degree": 5}, needs_w=True, symmetric=False, rate_at_samples=True),
     Variant("polynomial", {"degree": 3}),
     Variant("polynomial", {"degree": 1}, no_w=True),    # degree 1 needs no rates (refuses them)
-    Variant("polynomial", {"degree": 5, "mean_rate": True}),
+    # without rates: Lagrange over 6 samples (with rates it would be the
+    # 3-sample Hermite of the asymmetric variant above)
+    Variant("polynomial", {"degree": 5, "mean_rate": True}, no_w=True),
     # least squares over 6 samples: smooths, so it does not pass through them
     Variant("polynomial", {"degree": 3, "window": 6}, reproduces=False),
     Variant("squad"),

@@ -68,7 +68,7 @@ def _options(var, m, draw_extra=None):
     return opts
 
 
-def _tolerance(m, shift=0.0, steps=1.0):
+def _tolerance(m, shift=0.0, steps=1.0, times_exact=False):
     """Attitude (rad) and rate (rad/s) tolerances for an invariance that holds
     exactly in real arithmetic.
 
@@ -76,11 +76,12 @@ def _tolerance(m, shift=0.0, steps=1.0):
     therefore to eps |t| / T (relative); an interval turning by ``a`` rad
     turns the attitude by that relative error times ``1 + a``; an integration
     accumulates its rounding over ``steps`` steps. Rates are attitude
-    derivatives over an interval, hence the division by T_min.
+    derivatives over an interval, hence the division by T_min. With
+    ``times_exact`` (the same times on both sides) the time term drops.
     """
     T = np.diff(m.t)
     tmax = float(np.max(np.abs(m.t))) + abs(shift)
-    cond = (1.0 + tmax / T.min()) * (1.0 + m.max_angle) * steps
+    cond = (1.0 if times_exact else 1.0 + tmax / T.min()) * (1.0 + m.max_angle) * steps
     ang = ROUNDING * cond
     rate = ang * (1.0 + m.max_angle) / T.min()
     return ang, rate
@@ -220,7 +221,7 @@ def test_left_invariance(var, qL, extrapolate, data):
     q0, w0 = interpolate(m.t, m.q, tq, m.w_arg, var.method, **opts)
     q1, w1 = interpolate(m.t, Q.multiply(qL, m.q), tq, m.w_arg, var.method, **opts)
     steps = 100.0 if var.method == "propagate" else 1.0
-    ang, rate = _tolerance(m, steps=steps)
+    ang, rate = _tolerance(m, steps=steps, times_exact=not extrapolate)
     if extrapolate:     # coasting 0.3 spans from an end: the angle grows by |w| dt
         ang *= 1.0 + m.max_angle * m.t.size
     assert np.max(_angle(q1, Q.multiply(qL, q0))) <= ang
@@ -304,3 +305,63 @@ def test_propagate_time_shift(kw, shift):
     cond = 1.0 + (np.max(np.abs(t)) + abs(shift)) / max(t[-1] - t[0], 1e-300)
     assert np.max(_angle(q1, q0)) <= ang * cond
     assert np.max(np.linalg.norm(w1 - w0, axis=-1)) <= rate * cond
+
+
+# ---------------------------------------------------------------------------
+# Regressions found by the properties above (minimal examples), and the
+# property over the region they came from: fixed-step integration with a
+# step past the integrators' stability limit (|w| h of a few rad) diverged to
+# inf/NaN, which came out as NaN, a ZeroDivisionError, or a ValueError("math
+# domain error") naming no argument. Finite input must give finite output or
+# a ValueError that says what to change.
+
+#: propagate(q0, w0, t, inertia, method, step) -> NaN / ZeroDivisionError / "math domain error"
+COARSE_STEP_CASES = [
+    pytest.param(([0, 0, 0, 1], [0.2, -0.2, 1.0], [0.0, 100.0], [1.0, 10.0, 9.5], "rk4", 10.0), id="rk4-nan"),
+    pytest.param(([0, 0, 0, 1], [0.2, -0.2, 1.0], [0.0, 100.0], [1.0, 10.0, 9.5], "rkmk4", 10.0), id="rkmk4-nan"),
+    pytest.param(([0, 0, 0, 1], [1.0, 0.0, 300.0], [0.0, 2.0], [1.0, 1.0, 1.5], "rk4", 0.1),
+                 id="rk4-zerodivision"),
+    pytest.param(([0, 0, 0, 1], [1.0, 0.0, 300.0], [0.0, 2.0], [1.0, 1.0, 1.5], "rkmk4", 0.1),
+                 id="rkmk4-math-domain"),
+]
+
+
+def _finite_or_valueerror(call, must_name=("step",)):
+    try:
+        q, w = call()
+    except ValueError as exc:
+        msg = str(exc)
+        assert any(f"`{n}`" in msg for n in must_name), f"ValueError naming no argument: {msg!r}"
+        return
+    _finite_unit(q, w)
+
+
+@pytest.mark.parametrize("args", COARSE_STEP_CASES)
+def test_propagate_coarse_step_regression(args):
+    q0, w0, t, J, method, step = args
+    _finite_or_valueerror(lambda: propagate(q0, w0, t, inertia=J, method=method, step=step))
+
+
+def test_interpolator_propagate_coarse_step_regression():
+    """The same divergence through method='propagate' and dynamic extrapolation."""
+    t, q, w = [0.0, 2.0], [[0.0, 0.0, 0.0, 1.0]] * 2, [[1.0, 0.0, 300.0]] * 2
+    J = [1.0, 1.0, 1.5]
+    _finite_or_valueerror(lambda: interpolate(t, q, [1.9], w, "propagate", inertia=J, step=0.1))
+    _finite_or_valueerror(lambda: interpolate(t, q, [4.0], w, "hermite", inertia=J, step=0.1,
+                                              extrapolate=True))
+
+
+@settings(max_examples=S.examples(30), deadline=None)
+@given(S.inertias(), S.unit_vectors(), st.floats(0.0, 3.0), st.floats(0.3, 3.0),
+       st.sampled_from(["rk4", "rkmk4", "splitting"]))
+def test_propagate_coarse_steps_finite_or_valueerror(J, axis, log_turn, log_rate, method):
+    """Fixed steps turning the body by 1 to 1000 rad, 200 of them: finite or ValueError.
+
+    (dopri5 is adaptive: its ``step`` is only a largest step, so a coarse
+    one is harmless, and 200 coarse steps would cost it up to 10**5.)
+    """
+    w0 = axis * 10.0 ** log_rate                       # 2 to 1000 rad/s
+    step = 10.0 ** log_turn / np.linalg.norm(w0)      # 1 to 1000 rad per step
+    t = [0.0, 200.0 * step]
+    _finite_or_valueerror(lambda: propagate([0.0, 0.0, 0.0, 1.0], w0, t, inertia=J, method=method,
+                                            step=step))
