@@ -347,6 +347,8 @@ CORRUPTIONS = (
     "decreasing_t", "nan_w", "inf_w", "shape_q", "shape_w", "one_sample", "no_sample",
     "outside", "outside_extrapolate", "nan_query", "bad_inertia", "bad_step",
     "unknown_method", "bad_degree", "bad_timing", "huge_rate",
+    # valid but awkward: must not be refused
+    "random_samples", "half_turn", "same_sample", "opposite_sample", "tiny_turn",
 )
 
 
@@ -455,6 +457,24 @@ def cases(draw, variants=VARIANTS, corrupt=None):
         w[k] = draw(unit_vectors()) * 1e150
         w_arg = w
         err = None                                   # either outcome is acceptable
+    elif what == "random_samples":
+        # attitudes and rates that disagree (noisy telemetry): independent
+        # random attitudes, rates up to MAX_SHORT_ANGLE / T_max
+        g = _rng(draw(st.integers(0, 2**32 - 1)))
+        q = g.normal(size=(n, 4))
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        w = g.normal(size=(n, 3)) * (MAX_SHORT_ANGLE / np.diff(t).max())
+        w_arg = None if w_arg is None else w
+        err = False
+    elif what in ("half_turn", "same_sample", "opposite_sample", "tiny_turn"):
+        # the ties and degenerate axes: exactly pi, zero, a sign flip, 1e-9 rad
+        k = min(k, n - 2)
+        d = {"half_turn": np.array(draw(st.sampled_from([(1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0)]))),
+             "same_sample": np.array([0.0, 0.0, 0.0, 1.0]),
+             "opposite_sample": np.array([0.0, 0.0, 0.0, -1.0]),
+             "tiny_turn": Q.exp(np.array([0.5e-9, 0.0, 0.0]))}[what]
+        q[k + 1] = Q.multiply(q[k], d)
+        err = False
     return Case(t, q, w_arg, tq, var, opts, err, what)
 
 
