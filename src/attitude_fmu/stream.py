@@ -30,6 +30,14 @@ an ulp. A time tag that goes backwards is rejected. The buffer keeps only the
 samples the method's window needs around the interval being output, so memory
 stays flat over any run length.
 
+Nothing held changes when a call fails: :meth:`SampleStream.add` refuses
+(ValueError) a sample with NaN/inf, a zero quaternion, a rate above
+:data:`MAX_RATE`, or an interval to it that does not evaluate to finite values,
+and :meth:`SampleStream.output` refuses (ValueError) a time whose output
+would not be finite (a torque or a jump that overflows the propagation) or
+would need more than :data:`MAX_SUBSTEPS` integration substeps; the buffer and
+the plant state are then as they were.
+
 Everything per step works on Python floats (numpy costs ~100 us per call on
 4-element arrays); numpy runs once per arriving sample.
 """
@@ -51,8 +59,16 @@ TIMINGS = ("linear", "smoothstep", "smootherstep", "rates")
 TIME_TOLERANCE = 1e-12
 #: Longest rigid-body integration substep (s) used past the newest sample.
 MAX_SUBSTEP = 1e-3
+#: Most rigid-body substeps one :meth:`SampleStream.output` call may take (100 s
+#: of propagation at :data:`MAX_SUBSTEP`, ~1 s of CPU); a longer jump is refused
+#: (ValueError) instead of running for hours.
+MAX_SUBSTEPS = 100_000
 #: Relative deviation of |q| from 1 accepted silently (dimensionless).
 UNIT_TOLERANCE = 1e-9
+#: Largest body rate accepted (rad/s), ~1.6e5 turns per second: no body spins
+#: near it, so a faster sample (or ``w0``) is a unit error; refused, because
+#: held it would make every later interval and propagation unusable.
+MAX_RATE = 1e6
 #: Methods whose interpolation uses the sample rates.
 _RATE_METHODS = ("hermite", "polynomial", "propagate")
 
@@ -79,6 +95,28 @@ def window_size(method: str, degree: int = 3) -> int:
     if method == "polynomial":
         return max(2, (int(degree) + 1) // 2)
     return 2
+
+
+def _require_finite(q, w, what):
+    v = q[0] + q[1] + q[2] + q[3] + w[0] + w[1] + w[2]
+    if v - v != 0.0:
+        raise ValueError(f"{what} gives a non-finite attitude or rate")
+
+
+def _coast(q, w, dt):
+    """:func:`_scalar.coast` with a clear ValueError when the angle overflows."""
+    try:
+        out = S.coast(q, w, dt)
+    except (ValueError, ArithmeticError):
+        out = (math.nan,) * 4
+    _require_finite(out, w, f"coasting {dt!r} s at w = {list(w)} rad/s")
+    return out
+
+
+def _rate_ok(w) -> bool:
+    """Whether the body rate ``w`` (3 finite floats, rad/s) is at most :data:`MAX_RATE`."""
+    a, b, c = (abs(float(x)) for x in w)
+    return max(a, b, c) <= MAX_RATE and a * a + b * b + c * c <= MAX_RATE * MAX_RATE
 
 
 def _finite(*values) -> bool:
@@ -149,8 +187,9 @@ class SampleStream:
         w0 = tuple(float(x) for x in w0)
         if len(q0) != 4 or not _finite(*q0) or math.sqrt(sum(x * x for x in q0)) == 0.0:
             raise ValueError(f"`q0` must be 4 finite numbers, not all zero, got {list(q0)}.")
-        if len(w0) != 3 or not _finite(*w0):
-            raise ValueError(f"`w0` must be 3 finite numbers (rad/s), got {list(w0)}.")
+        if len(w0) != 3 or not _finite(*w0) or not _rate_ok(w0):
+            raise ValueError(f"`w0` must be 3 finite numbers (rad/s) of norm at most "
+                             f"{MAX_RATE:g} rad/s, got {list(w0)}.")
         self.q0 = S.qnormalize(q0)
         self.w0 = w0
         self._table = None
@@ -278,6 +317,9 @@ class SampleStream:
         self._buf_t = [r[0] for r in self._buf]
         if len(self._buf) >= 2 and self.method != "propagate":
             self._itp = self._make_interpolator(self._buf, True)
+        self._rebuild_caches()
+
+    def _rebuild_caches(self):
         self._seg = None
         self._seg_amb = False
         self._lo, self._hi = math.inf, -math.inf  # time span of the current segment
@@ -348,8 +390,10 @@ class SampleStream:
         Raises
         ------
         ValueError
-            NaN or inf anywhere, or a zero quaternion; the message names the
-            component (``sample.q[2]``) and the value. Nothing held changes.
+            NaN or inf anywhere, a zero quaternion, a rate above
+            :data:`MAX_RATE`, or an interval to the newest held sample whose
+            interpolation is not finite; the message names the component
+            (``sample.q[2]``) and the value. Nothing held changes.
         """
         t = float(t)
         if not math.isfinite(t):
@@ -360,28 +404,62 @@ class SampleStream:
         for i, x in enumerate(w):
             if not math.isfinite(x):
                 raise ValueError(f"sample.w[{i + 1}] = {x!r} is not finite; sample at t = {t!r} refused.")
+        if not _rate_ok(w):
+            raise ValueError(f"sample.w = {[float(x) for x in w]} rad/s is faster than {MAX_RATE:g} "
+                             f"rad/s (wrong units?); sample at t = {t!r} refused.")
         if not self.is_new(t):
             if t < self._newest_t - TIME_TOLERANCE * max(1.0, abs(t)):
                 return "old", (f"sample.t = {t!r} is older than the newest sample held "
                                f"(t = {self._newest_t!r}); sample ignored.")
             return "same", None
         x, y, z, s = (float(v) for v in q)
-        n = math.sqrt(x * x + y * y + z * z + s * s)
-        if n == 0.0:
+        big = max(abs(x), abs(y), abs(z), abs(s))
+        if big == 0.0:
             raise ValueError(f"sample.q = {[x, y, z, s]} is a zero quaternion; sample at t = {t!r} refused.")
+        if 1e-150 < big < 1e150:  # (the same rounding as a table's q / |q|)
+            xs, ys, zs, ss, scale = x, y, z, s, 1.0
+        else:
+            # scaled by the largest component first: |q| of 1e200 or 1e-200 components
+            # would overflow to inf (giving a zero quaternion) or underflow to 0
+            xs, ys, zs, ss, scale = x / big, y / big, z / big, s / big, big
+        ns = math.sqrt(xs * xs + ys * ys + zs * zs + ss * ss)
+        n = ns * scale
         warning = None
         if abs(n - 1.0) > UNIT_TOLERANCE:
             warning = (f"sample.q = {[x, y, z, s]} at t = {t!r} has norm {n!r}, not 1; "
                        f"normalized.")
-        qn = (x / n, y / n, z / n, s / n)
+        qn = (xs / ns, ys / ns, zs / ns, ss / ns)
         if self._buf and sum(a * b for a, b in zip(self._buf[-1][1], qn)) < 0.0:
             qn = (-qn[0], -qn[1], -qn[2], -qn[3])
-        self._buf.append((t, qn, tuple(float(v) for v in w)))
+        wt = tuple(float(v) for v in w)
+        # nothing held changes until the new buffer is known to interpolate finitely
+        kept = (self._buf, self._buf_t, self._itp, self._streamed, self._newest_t)
+        self._buf = self._buf + [(t, qn, wt)]
         self._streamed += 1
         self._newest_t = t
-        self._prune(now)
-        self._rebuild()
+        try:
+            self._prune(now)
+            self._rebuild()
+            self._check_newest_interval()
+        except (ValueError, ArithmeticError) as exc:
+            self._buf, self._buf_t, self._itp, self._streamed, self._newest_t = kept
+            self._rebuild_caches()
+            raise ValueError(f"sample at t = {t!r} (sample.q = {[x, y, z, s]}, sample.w = "
+                             f"{list(wt)}) refused: the interpolation to it is not finite "
+                             f"({exc}).") from None
         return "new", warning
+
+    def _check_newest_interval(self):
+        """Raise ValueError unless the newest interval evaluates to finite values."""
+        if self._itp is None or len(self._buf) < 2:
+            return
+        seg = self._itp.segment(len(self._buf) - 2)
+        t0, t1 = self._buf_t[-2], self._buf_t[-1]
+        for f in (0.0, 0.25, 0.5, 0.75, 1.0):
+            q, w = seg(t0 + f * (t1 - t0))
+            v = sum(q) + sum(w)
+            if v - v != 0.0:
+                raise ValueError(f"q = {list(q)}, w = {list(w)} at t = {t0 + f * (t1 - t0)!r}")
 
     def _prune(self, now):
         """Drop samples older than the window around the interval of ``now``."""
@@ -424,8 +502,31 @@ class SampleStream:
         ambiguous : bool
             True when the interval being interpolated may rotate faster than
             pi/T (the ambiguity rule of position-only methods).
+
+        Raises
+        ------
+        ValueError
+            The output would not be finite (a torque or a time jump that
+            overflows the propagation, a coast beyond ~1e154 rad) or needs more
+            than :data:`MAX_SUBSTEPS` rigid-body substeps. Nothing held changes.
         """
         tau = t - self.delay
+        try:
+            q, w, extrap, amb = self._output(tau, torque)
+        except (ValueError, ArithmeticError) as exc:
+            raise ValueError(f"the output at t = {t!r} cannot be computed ({exc}); nothing "
+                             f"held changed.") from None
+        v = q[0] + q[1] + q[2] + q[3] + w[0] + w[1] + w[2]
+        if v - v != 0.0:
+            raise ValueError(f"the output at t = {t!r} is not finite (q = {list(q)}, w = "
+                             f"{list(w)}); nothing held changed.")
+        lq = self._last_q
+        if lq is not None and lq[0] * q[0] + lq[1] * q[1] + lq[2] * q[2] + lq[3] * q[3] < 0.0:
+            q = (-q[0], -q[1], -q[2], -q[3])
+        self._last_q = q
+        return q, w, extrap, amb
+
+    def _output(self, tau, torque):
         if self._lo < tau <= self._hi:  # fast path: still in the current segment
             q, w = self._seg(tau)
             extrap, amb = False, self._seg_amb
@@ -452,10 +553,6 @@ class SampleStream:
                     extrap, amb = False, self._seg_amb
             if q is None:
                 q, w = self._propagate(tau, torque)
-        lq = self._last_q
-        if lq is not None and lq[0] * q[0] + lq[1] * q[1] + lq[2] * q[2] + lq[3] * q[3] < 0.0:
-            q = (-q[0], -q[1], -q[2], -q[3])
-        self._last_q = q
         return q, w, extrap, amb
 
     def _select(self, itp, times, i):
@@ -497,34 +594,47 @@ class SampleStream:
 
     def _propagate(self, tau, torque):
         """Plant / extrapolation from the newest sample at or before ``tau``."""
+        # computed into locals and committed only when finite: a huge torque, rate
+        # or time jump is refused (ValueError) with the plant state left as it was
         anchor = self._anchor(tau)
-        if anchor is not None and self._plant_anchor != anchor[0]:
+        plant, plant_anchor, coasted = self._plant, self._plant_anchor, self._coasted
+        if anchor is not None and plant_anchor != anchor[0]:
             if anchor[2] is None:  # a table row without rates: the method's rate there
                 anchor = (anchor[0], anchor[1], self._table_rate(anchor[0]))
-            self._plant = anchor
-            self._plant_anchor = anchor[0]
-            self._coasted = anchor[0]
-        t0, q0, w0 = self._plant
+            plant = anchor
+            plant_anchor = anchor[0]
+            coasted = anchor[0]
+        t0, q0, w0 = plant
         if tau <= t0:
+            self._plant, self._plant_anchor, self._coasted = plant, plant_anchor, coasted
             return q0, w0
         if self._isotropic and torque[0] == 0.0 and torque[1] == 0.0 and torque[2] == 0.0:
             # torque-free symmetric body: constant rate, closed form from the plant state
-            self._coasted = tau
-            return S.coast(q0, w0, tau - t0), w0
-        if self._coasted > t0:
+            q = _coast(q0, w0, tau - t0)
+            self._plant, self._plant_anchor, self._coasted = plant, plant_anchor, tau
+            return q, w0
+        if coasted > t0:
             # a torque-free coast ended here: move the plant to its end first
-            q0 = S.coast(q0, w0, self._coasted - t0)
-            t0 = self._coasted
+            q0 = _coast(q0, w0, coasted - t0)
+            t0 = coasted
         from .dynamics import rigid_body_step
         J, Jinv = self._dynamics()
         dt = tau - t0
-        n = max(1, int(math.ceil(dt / MAX_SUBSTEP - 1e-9)))
+        steps = dt / MAX_SUBSTEP
+        if not steps <= MAX_SUBSTEPS:
+            raise ValueError(f"propagating {dt!r} s in one step needs more than {MAX_SUBSTEPS} "
+                             f"substeps of {MAX_SUBSTEP} s; take shorter steps")
+        n = max(1, int(math.ceil(steps - 1e-9)))
         h = dt / n
         q, w = q0, w0
         tq = (float(torque[0]), float(torque[1]), float(torque[2]))
-        for _ in range(n):
-            q, w = rigid_body_step(q, w, h, tq, J, Jinv)
+        what = f"propagating {dt!r} s with torque {list(tq)} N.m"
+        try:
+            for _ in range(n):
+                q, w = rigid_body_step(q, w, h, tq, J, Jinv)
+        except (ValueError, ArithmeticError):  # overflow inside the integrator
+            q = (math.nan,) * 4
+        _require_finite(q, w, what)
         q = S.qnormalize(q)
-        self._plant = (tau, q, w)
-        self._coasted = tau
+        self._plant, self._plant_anchor, self._coasted = (tau, q, w), plant_anchor, tau
         return q, w
