@@ -364,13 +364,17 @@ def cases(draw, variants=VARIANTS, corrupt=None):
     opts = dict(var.options)
     if var.method == "propagate":
         opts["inertia"] = draw(inertias())
+        wmax = float(np.max(np.linalg.norm(w, axis=1)))
         if draw(st.booleans()):
-            opts["torque"] = draw(unit_vectors()) * 10.0 ** draw(st.floats(-6.0, 2.0))
+            # a torque changing the rate by up to ~1 rad/s over the span
+            jmin = float(np.linalg.eigvalsh(opts["inertia"])[0])
+            tau = jmin * 10.0 ** draw(st.floats(-9.0, 0.0)) / (t[-1] - t[0])
+            opts["torque"] = draw(unit_vectors()) * tau
+            wmax += 3.0 * tau * (t[-1] - t[0]) / jmin
         # an integration step of 1 to 1/200 of the longest interval (the work
         # is span / step), and at most STABLE_TURN rad of rotation per step:
         # beyond the fixed-step integrators diverge (see the regression tests
         # of test_properties.py and docs/robustness.md)
-        wmax = float(np.max(np.linalg.norm(w, axis=1)))
         step = float(np.diff(t).max()) / draw(st.sampled_from([1.0, 7.3, 50.0, 200.0]))
         opts["step"] = min(step, STABLE_TURN / wmax) if wmax > 0.0 else step
     tq = draw(queries(t))
@@ -559,4 +563,6 @@ def propagate_cases(draw):
     elif what == "bad_torque":
         kw["torque"] = draw(st.sampled_from([np.zeros(2), np.array([np.nan, 0.0, 0.0]),
                                              (lambda tt, qq, ww: np.zeros(2))]))
+        if callable(kw["torque"]) and t.size == 1:
+            err = None          # no step taken: the callable is never called
     return kw, err, what
