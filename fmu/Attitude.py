@@ -15,6 +15,12 @@ setter into fmi2Fatal and a corrupted host heap, so every entry point here
 catches everything, logs a message naming the variable and the value, and
 refuses the step (``do_step`` returns False: fmi2Discard) or ignores the value.
 Bad parameters are reported at initialization; every later step is refused.
+A refused step changes nothing held (a sample it took is given back and
+offered again). Calls out of the FMI 2.0 order (a second
+fmi2ExitInitializationMode, fmi2SetupExperiment after initialization,
+fmi2DoStep after fmi2Terminate or going back in time, a negative or non-finite
+step) are logged and ignored or refused: pythonfmu can return only fmi2OK or
+fmi2Fatal from every call but fmi2DoStep, so "ignored" comes with fmi2OK.
 """
 
 import math
@@ -44,6 +50,10 @@ _TIMINGS = "linear, smoothstep, smootherstep, rates"
 
 # Input slots in self._u
 _SQ, _SW, _ST, _TQ = 0, 4, 7, 8
+#: Relative tolerance on the communication point of fmi2DoStep: the FMU's end of
+#: step (the master's point + step size) and the master's next point (its own
+#: sum, or t0 + n h) differ by an ulp or two of t (~1e-16 relative).
+_TIME_TOLERANCE = 1e-13
 _INPUT_NAMES = ([f"sample.q[{i}]" for i in range(1, 5)] + [f"sample.w[{i}]" for i in range(1, 4)]
                 + ["sample.t"] + [f"torque[{i}]" for i in range(1, 4)])
 
@@ -73,13 +83,20 @@ class Attitude(Fmi2Slave):
         self._extrapolating = True
         self._ambiguous = False
         self._samples = 0
+        self._accepted = 0
+        self._rejected = 0
         # hidden state
+        self._rejected_key = None    # repr(sample.t) of the last sample counted as rejected
+        self._undo = None            # what a refused step gives back (see do_step)
         self._stream = None
         self._failed = None          # message of a failed initialization
         self._initialized = False
         self._touched = False        # sample.t set by the master at least once
         self._last_st = None         # last sample.t value seen (exact float)
         self._start_time = 0.0
+        self._phase = "instantiated"  # -> "init" -> "step" -> "terminated" (FMI 2.0 states)
+        self._time = 0.0             # communication time: the end of the last step taken
+        self._last_refusal = None    # message of the last refused step (logged once a run)
         self._units = {}
         self._reported = set()       # (variable, value) pairs already logged
         self._declare()
@@ -120,7 +137,7 @@ class Attitude(Fmi2Slave):
 
         def par_setter(key, idx=None):
             def setter(v):
-                if self._initialized:
+                if self._phase in ("step", "terminated"):
                     self._warn_once(f"{self._pname(key, idx)}", v,
                                     f"parameter {self._pname(key, idx)} is fixed after "
                                     f"initialization; the value {v!r} is ignored.")
@@ -186,8 +203,19 @@ class Attitude(Fmi2Slave):
                                       "(or no sample is held yet)",
                           getter=lambda: self._extrapolating))
         self._var(Integer("samples", causality=_OUT, variability=_DISC,
-                          description="Number of samples held in memory",
+                          description="Number of samples held in memory (table rows plus "
+                                      "the streamed window)",
                           getter=lambda: self._samples))
+        self._var(Integer("accepted", causality=_OUT, variability=_DISC,
+                          description="Number of samples accepted since initialization "
+                                      "(table rows plus streamed samples taken)",
+                          getter=lambda: self._accepted))
+        self._var(Integer("rejected", causality=_OUT, variability=_DISC,
+                          description="Number of streamed samples rejected since "
+                                      "initialization, each logged with its reason (older "
+                                      "time tag, NaN/inf, zero quaternion, rate too high, "
+                                      "interpolation not finite)",
+                          getter=lambda: self._rejected))
         self._real_vars = {vr: v for vr, v in self.vars.items() if isinstance(v, Real)}
         # fast paths of set_real/get_real (the per-step calls): input slots, output slots
         self._in_slot = {vr: k for k, name in enumerate(_INPUT_NAMES)
@@ -248,14 +276,39 @@ class Attitude(Fmi2Slave):
     # ------------------------------------------------------------ life cycle
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         try:
+            if self._phase != "instantiated":
+                self._error(f"fmi2SetupExperiment(startTime = {start_time!r}) in the "
+                            f"{self._phase!r} state is not allowed (only right after "
+                            f"fmi2Instantiate or fmi2Reset); ignored.")
+                return
             self._start_time = float(start_time)
+            self._time = self._start_time
         except Exception as exc:  # never let anything out
             self._error(f"setup_experiment: start time {start_time!r}: {exc}")
 
     def enter_initialization_mode(self):
-        pass
+        try:
+            if self._phase != "instantiated":
+                self._error(f"fmi2EnterInitializationMode in the {self._phase!r} state is not "
+                            f"allowed; ignored.")
+                return
+            self._phase = "init"
+        except Exception:
+            pass
 
     def exit_initialization_mode(self):
+        try:
+            if self._phase in ("step", "terminated"):
+                self._error(f"fmi2ExitInitializationMode in the {self._phase!r} state is not "
+                            f"allowed; ignored (the samples held are kept).")
+                return
+            if self._phase != "init":
+                self.log("fmi2ExitInitializationMode without fmi2EnterInitializationMode; "
+                         "initializing anyway.", Fmi2Status.warning)
+            self._phase = "step"
+            self._time = self._start_time
+        except Exception:
+            pass
         try:
             self._stream = self._make_stream()
         except Exception as exc:
@@ -265,8 +318,11 @@ class Attitude(Fmi2Slave):
             return
         self._initialized = True
         self._samples = self._stream.samples
+        self._accepted = self._stream.samples  # the table rows
         try:
-            if not self._take_inputs(self._start_time):
+            ok = self._take_inputs(self._start_time)
+            self._last_refusal = None  # the first refused step says why again
+            if not ok:
                 return
             self._compute(self._start_time, (0.0, 0.0, 0.0))
         except ValueError as exc:
@@ -274,9 +330,10 @@ class Attitude(Fmi2Slave):
         except Exception as exc:
             self._error(f"initialization: {type(exc).__name__}: {exc}")
 
-    def _make_stream(self):
+    def _make_stream(self, p=None, start_time=None):
         from attitude_fmu.stream import SampleStream
-        p = self._p
+        p = self._p if p is None else p
+        start_time = self._start_time if start_time is None else start_time
         table = None
         if p["table"]:
             table = self._read_table(p["table"])
@@ -288,7 +345,7 @@ class Attitude(Fmi2Slave):
         try:
             return SampleStream(p["method"], timing=p["timing"], degree=p["degree"],
                                 inertia=inertia, q0=p["q0"], w0=p["w0"], delay=p["delay"],
-                                table=table, start_time=self._start_time)
+                                table=table, start_time=start_time)
         except ValueError as exc:
             msg = str(exc)
             if "inertia" in msg:
@@ -310,7 +367,13 @@ class Attitude(Fmi2Slave):
                          f"directory {os.getcwd()!r} and the FMU resources).")
 
     def terminate(self):
-        pass
+        try:
+            if self._phase != "step":
+                self.log(f"fmi2Terminate in the {self._phase!r} state (before "
+                         f"initialization); nothing to terminate.", Fmi2Status.warning)
+            self._phase = "terminated"
+        except Exception:
+            pass
 
     def reset(self):
         try:
@@ -319,6 +382,8 @@ class Attitude(Fmi2Slave):
             self._failed = None
             self._touched = False
             self._last_st = None
+            self._phase = "instantiated"
+            self._last_refusal = None
         except Exception:
             pass
 
@@ -331,21 +396,39 @@ class Attitude(Fmi2Slave):
         u = self._u
         s = sum(u)
         if s - s != 0.0:  # some input is NaN or inf
-            for name, x in zip(_INPUT_NAMES, u):
+            for k, (name, x) in enumerate(zip(_INPUT_NAMES, u)):
                 if not math.isfinite(x):
-                    self._warn_once(name, x, f"input {name} = {x!r} is not finite; step "
-                                    f"refused.", Fmi2Status.error)
-                    return False
+                    if k <= _ST and self._touched and u[_ST] != self._last_st:
+                        self._count_rejection(u[_ST])  # a new sample with a NaN: rejected
+                    return self._refuse(f"input {name} = {x!r} is not finite; step refused.")
         st = u[_ST]
         if self._touched and st != self._last_st:
             stream = self._stream
-            status, warning = stream.add(st, (u[0], u[1], u[2], u[3]), (u[4], u[5], u[6]),
-                                         now=now - stream.delay)
+            # a step refused after the sample was taken gives it back (do_step)
+            self._undo = (stream.get_state(), self._samples, self._accepted)
+            try:
+                status, warning = stream.add(st, (u[0], u[1], u[2], u[3]), (u[4], u[5], u[6]),
+                                             now=now - stream.delay)
+            except ValueError:
+                self._undo = None
+                self._count_rejection(st)
+                raise
             self._last_st = st  # (not when add raised: the sample is offered again)
+            if status == "new":
+                self._accepted += 1
+            elif status == "old":
+                self._count_rejection(st)
             if warning is not None:
                 self._warn_once("sample", st, warning)
             self._samples = stream.samples
         return True
+
+    def _count_rejection(self, st):
+        """Count the sample tagged ``st`` as rejected (once however often it is offered)."""
+        key = repr(st)
+        if key != self._rejected_key:
+            self._rejected_key = key
+            self._rejected += 1
 
     def _compute(self, t, torque):
         q, w, ex, amb = self._stream.output(t, torque)
@@ -354,26 +437,70 @@ class Attitude(Fmi2Slave):
         self._extrapolating = ex
         self._ambiguous = amb
 
+    def _give_back(self):
+        """Undo the sample taken in a step that is then refused: a refused step changes nothing."""
+        if self._undo is not None:
+            state, self._samples, self._accepted = self._undo
+            self._undo = None
+            try:
+                self._stream.set_state(state)
+            except Exception as exc:  # (never seen) never let anything out of do_step
+                self._error(f"restoring the samples held before the refused step: {exc}")
+
+    def _refuse(self, msg):
+        """Log why a step is refused (once while the same reason repeats); False."""
+        if msg != self._last_refusal:
+            self._last_refusal = msg
+            self._error(msg)
+        return False
+
+    def _check_step(self, current_time, step_size):
+        """Why ``doStep(current_time, step_size)`` cannot be taken, or None."""
+        if self._phase == "terminated":
+            return "fmi2DoStep after fmi2Terminate; step refused (fmi2Reset first)."
+        if self._failed is not None:
+            return self._failed + " Step refused."
+        if self._stream is None or self._phase != "step":
+            return "fmi2DoStep before initialization (fmi2ExitInitializationMode); step refused."
+        end = current_time + step_size
+        if not (math.isfinite(current_time) and math.isfinite(step_size) and math.isfinite(end)):
+            return (f"fmi2DoStep(currentCommunicationPoint = {current_time!r}, "
+                    f"communicationStepSize = {step_size!r}): not finite; step refused.")
+        if step_size < 0.0:
+            return (f"fmi2DoStep with a negative communicationStepSize = {step_size!r} at "
+                    f"t = {current_time!r}; step refused.")
+        tol = _TIME_TOLERANCE * max(1.0, abs(self._time))
+        if current_time < self._time - tol:
+            return (f"fmi2DoStep at currentCommunicationPoint = {current_time!r}, before the end "
+                    f"of the last step (t = {self._time!r}): going back needs "
+                    f"fmi2SetFMUstate; step refused.")
+        if current_time > self._time + tol:
+            self._warn_once("gap", None,
+                            f"fmi2DoStep at currentCommunicationPoint = {current_time!r}, after "
+                            f"the end of the last step (t = {self._time!r}); continuing from "
+                            f"{current_time!r}.")
+        return None
+
     def do_step(self, current_time, step_size):
+        self._undo = None
         try:
-            if self._failed is not None:
-                self._warn_once("failed", None, self._failed + " Step refused.",
-                                Fmi2Status.error)
-                return False
-            if self._stream is None:
-                self._error("do_step called before initialization; step refused.")
-                return False
-            if not self._take_inputs(current_time + step_size):
+            why = self._check_step(current_time, step_size)
+            if why is not None:
+                return self._refuse(why)
+            end = current_time + step_size
+            if not self._take_inputs(end):
                 return False
             u = self._u
-            self._compute(current_time + step_size, (u[_TQ], u[_TQ + 1], u[_TQ + 2]))
+            self._compute(end, (u[_TQ], u[_TQ + 1], u[_TQ + 2]))
+            self._time = end
+            self._last_refusal = None
             return True
         except ValueError as exc:
-            self._warn_once("refused", str(exc), f"{exc} (at t = {current_time!r}); step refused.",
-                            Fmi2Status.error)
+            self._give_back()
             self._last_st = None  # offer the sample again next step
-            return False
+            return self._refuse(f"{exc} (at t = {current_time!r}); step refused.")
         except Exception as exc:
+            self._give_back()
             self._error(f"do_step at t = {current_time!r}, h = {step_size!r}: "
                         f"{type(exc).__name__}: {exc}; step refused.\n{traceback.format_exc()}")
             return False
@@ -395,9 +522,25 @@ class Attitude(Fmi2Slave):
             for vr, v in zip(vrs, values):
                 self._set_real_one(vr, v)
 
+    def _wrong_reference(self, vr, kind):
+        """Message for a value reference that is not a ``kind`` variable of this FMU."""
+        var = self.vars.get(vr) if isinstance(vr, int) else None
+        if var is None:
+            return f"valueReference {vr!r} is no variable of this FMU"
+        return (f"valueReference {vr} is {var.name!r}, a {type(var).__name__} variable, "
+                f"not a {kind}")
+
     def _set_real_one(self, vr, v):
+        var = self._real_vars.get(vr)
+        if var is None:
+            self._error(f"fmi2SetReal: {self._wrong_reference(vr, 'Real')}; value {v!r} ignored.")
+            return
+        if var.setter is None:
+            self._error(f"fmi2SetReal: {var.name} is an output and cannot be set; value {v!r} "
+                        f"ignored.")
+            return
         try:
-            self._real_vars[vr].setter(v)
+            var.setter(v)
         except Exception as exc:
             self._bad_set(vr, v, exc)
 
@@ -406,52 +549,66 @@ class Attitude(Fmi2Slave):
             name = self.vars[vr].name
         except Exception:
             name = f"valueReference {vr}"
-        self._error(f"setting {name} = {v!r} failed ({type(exc).__name__}: {exc}); ignored.")
+        self._error(f"setting {name} = {v!r} failed ({exc}); ignored.")
 
-    def _safe_set(self, base, vrs, values):
+    def _safe_set(self, kind, vrs, values):
         for vr, v in zip(vrs, values):
+            var = self.vars.get(vr) if isinstance(vr, int) else None
+            if var is None or type(var).__name__ != kind:
+                self._error(f"fmi2Set{kind}: {self._wrong_reference(vr, kind)}; value {v!r} "
+                            f"ignored.")
+                continue
+            if var.setter is None:
+                self._error(f"fmi2Set{kind}: {var.name} is an output and cannot be set; value "
+                            f"{v!r} ignored.")
+                continue
             try:
-                base(self, [vr], [v])
+                var.setter(v)
             except Exception as exc:
                 self._bad_set(vr, v, exc)
 
     def set_integer(self, vrs, values):
-        self._safe_set(Fmi2Slave.set_integer, vrs, values)
+        self._safe_set("Integer", vrs, values)
 
     def set_boolean(self, vrs, values):
-        self._safe_set(Fmi2Slave.set_boolean, vrs, values)
+        self._safe_set("Boolean", vrs, values)
 
     def set_string(self, vrs, values):
-        self._safe_set(Fmi2Slave.set_string, vrs, values)
+        self._safe_set("String", vrs, values)
 
     def get_real(self, vrs):
         try:
             slots = self._out_slot
             y = self._q + self._w
-            out = []
-            for vr in vrs:
-                k = slots.get(vr)
-                out.append(y[k] if k is not None else float(self._real_vars[vr].getter()))
-            return out
-        except Exception as exc:
-            self._error(f"get_real({list(vrs)}): {type(exc).__name__}: {exc}")
-            return [math.nan] * len(vrs)
+            return [y[slots[vr]] for vr in vrs]  # the per-step call: outputs only
+        except Exception:
+            return self._safe_get("Real", vrs, math.nan, float)
 
-    def _safe_get(self, base, vrs, fallback):
-        try:
-            return base(self, vrs)
-        except Exception as exc:
-            self._error(f"getting value references {list(vrs)}: {type(exc).__name__}: {exc}")
-            return [fallback] * len(vrs)
+    def _safe_get(self, kind, vrs, fallback, convert):
+        """Values of ``vrs``; ``fallback`` (and a logged error) for a wrong reference."""
+        out = []
+        for vr in vrs:
+            var = self.vars.get(vr) if isinstance(vr, int) else None
+            if var is None or type(var).__name__ != kind:
+                self._error(f"fmi2Get{kind}: {self._wrong_reference(vr, kind)}; returned "
+                            f"{fallback!r}.")
+                out.append(fallback)
+                continue
+            try:
+                out.append(convert(var.getter()))
+            except Exception as exc:
+                self._error(f"fmi2Get{kind}: {var.name}: {exc}; returned {fallback!r}.")
+                out.append(fallback)
+        return out
 
     def get_integer(self, vrs):
-        return self._safe_get(Fmi2Slave.get_integer, vrs, 0)
+        return self._safe_get("Integer", vrs, 0, int)
 
     def get_boolean(self, vrs):
-        return self._safe_get(Fmi2Slave.get_boolean, vrs, False)
+        return self._safe_get("Boolean", vrs, False, bool)
 
     def get_string(self, vrs):
-        return self._safe_get(Fmi2Slave.get_string, vrs, "")
+        return self._safe_get("String", vrs, "", str)
 
     # ------------------------------------------------------------ FMU state
     def _get_fmu_state(self):
@@ -459,35 +616,57 @@ class Attitude(Fmi2Slave):
             return {"u": list(self._u), "p": {k: (list(v) if isinstance(v, list) else v)
                                               for k, v in self._p.items()},
                     "out": (self._q, self._w, self._extrapolating, self._ambiguous,
-                            self._samples),
+                            self._samples, self._accepted, self._rejected),
                     "stream": None if self._stream is None else self._stream.get_state(),
                     "hidden": (self._failed, self._initialized, self._touched, self._last_st,
-                               self._start_time)}
+                               self._start_time, self._phase, self._time, self._rejected_key)}
         except Exception as exc:
             self._error(f"get FMU state: {type(exc).__name__}: {exc}")
             return {}
 
     def _set_fmu_state(self, state):
+        """Restore a state of :meth:`_get_fmu_state`: all of it, or (bad state) none of it."""
         try:
             if not state:
-                self._error("set FMU state: empty state ignored.")
+                self._error("set FMU state: empty or unreadable state ignored; nothing changed.")
                 return
-            same_params = state["p"] == self._p and self._stream is not None
-            self._u[:] = state["u"]
-            for k, v in state["p"].items():
-                self._p[k] = list(v) if isinstance(v, list) else v
-            (self._failed, self._initialized, self._touched, self._last_st,
-             self._start_time) = state["hidden"]
-            (self._q, self._w, self._extrapolating, self._ambiguous,
-             self._samples) = state["out"]
-            if state["stream"] is None:
-                self._stream = None
-            else:
-                if not same_params:
-                    self._stream = self._make_stream()
-                self._stream.set_state(state["stream"])
+            u = [float(x) for x in state["u"]]
+            p = {k: (list(v) if isinstance(v, list) else v) for k, v in state["p"].items()}
+            if len(u) != len(self._u) or set(p) != set(self._p):
+                raise ValueError("not a state of this FMU")
+            (failed, initialized, touched, last_st, start_time, phase, time,
+             rejected_key) = state["hidden"]
+            q, w, extrapolating, ambiguous, samples, accepted, rejected = state["out"]
+            q, w = tuple(float(x) for x in q), tuple(float(x) for x in w)
+            if len(q) != 4 or len(w) != 3:
+                raise ValueError("not a state of this FMU")
+            stream = None
+            if state["stream"] is not None:
+                if p == self._p and self._stream is not None:
+                    stream, undo = self._stream, self._stream.get_state()
+                else:
+                    stream, undo = self._make_stream(p, start_time), None
+                try:
+                    stream.set_state(state["stream"])
+                except Exception:
+                    if undo is not None:
+                        stream.set_state(undo)
+                    raise
         except Exception as exc:
-            self._error(f"set FMU state: {type(exc).__name__}: {exc}; state not restored.")
+            self._error(f"set FMU state: {type(exc).__name__}: {exc}; state not restored, "
+                        f"nothing changed.")
+            return
+        self._u[:] = u
+        self._p.clear()
+        self._p.update(p)
+        (self._failed, self._initialized, self._touched, self._last_st, self._start_time,
+         self._phase, self._time, self._rejected_key) = (
+            failed, initialized, touched, last_st, start_time, phase, time, rejected_key)
+        (self._q, self._w, self._extrapolating, self._ambiguous, self._samples,
+         self._accepted, self._rejected) = (q, w, extrapolating, ambiguous, samples,
+                                            int(accepted), int(rejected))
+        self._stream = stream
+        self._last_refusal = None
 
     @staticmethod
     def _fmu_state_to_bytes(state):

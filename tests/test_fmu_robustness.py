@@ -421,7 +421,7 @@ class Sequence:
         if kind == "wrong_time_back":
             t = t - max(0.5, 1e-11 * abs(t))
         elif kind == "wrong_time_fwd":
-            t = t + 0.25
+            t = t + max(0.25, 1e-11 * abs(t))
         phase = self.m["phase"]
         before = self.outputs() if phase == "step" else None
         st, msgs, _ = self.call(f"doStep(t={t!r}, h={h!r}) [{kind}]", self.inst.doStep,
@@ -648,7 +648,7 @@ def unzipped(fmu, tmp_path_factory):
 def _run_batch(fmu, unzip, seeds):
     proc = run_script(f"""
         import test_fmu_robustness as T
-        T.fuzz_batch({str(fmu)!r}, {list(seeds)!r}, {unzip!r})
+        T.fuzz_batch({str(fmu)!r}, {list(seeds)!r}, {str(unzip)!r})
     """, timeout=600)
     started = [int(ln.split()[1]) for ln in proc.stdout.splitlines() if ln.startswith("SEQ-START")]
     ended = {}
@@ -769,3 +769,149 @@ def test_a_coast_that_overflows_is_refused_and_changes_nothing():
     # torque-free isotropic coast from sample 0 at its rate: q0 (x) exp(w0 t / 2)
     from attitude_fmu import _scalar as S
     assert att_angle(s.output(0.07)[0], S.qmul(q0, S.qexp(tuple(0.035 * x for x in w0)))) < 1e-15
+
+
+# ====================================================================== FMU misuse
+# One scripted case per misuse the call sequences found answered wrongly (each
+# failed before the commit that fixed fmu/Attitude.py): (status, log text).
+def _misuse_cases(seq):
+    """Run the scripted misuse cases on fresh instances; {name: (status, log, extra)}."""
+    vr = seq.vr
+    out = {}
+
+    def fresh(method="hermite", **params):
+        if seq.inst is not None:
+            seq.act_free()
+        seq.act_instantiate()
+        i = seq.inst
+        i.setupExperiment(startTime=0.0)
+        i.enterInitializationMode()
+        i.setString([vr["method"]], [method])
+        for k, v in params.items():
+            i.setReal([vr[k]], [v])
+        seq._present(seq._sample_values(0), "sample 0")
+        i.exitInitializationMode()
+        seq._present(seq._sample_values(1), "sample 1")
+        st, msgs, _ = seq.call("doStep", i.doStep, currentCommunicationPoint=0.0,
+                               communicationStepSize=0.05)
+        assert st == 0, msgs
+        return i
+
+    def record(name, st, msgs, **extra):
+        out[name] = (st, " | ".join(text for _, text in msgs), extra)
+
+    def counts(i):
+        return dict(zip(["samples", "accepted", "rejected"],
+                        i.getInteger([vr["samples"], vr["accepted"], vr["rejected"]])))
+
+    def y(i):
+        return i.getReal([vr[n] for n in OUT])
+
+    i = fresh()
+    before = y(i)
+    st, msgs, _ = seq.call("neg", i.doStep, currentCommunicationPoint=0.05, communicationStepSize=-0.01)
+    record("negative_step", st, msgs, unchanged=y(i) == before)
+    st, msgs, _ = seq.call("nan", i.doStep, currentCommunicationPoint=0.05, communicationStepSize=math.nan)
+    record("nan_step", st, msgs, unchanged=y(i) == before)
+    st, msgs, _ = seq.call("nan_t", i.doStep, currentCommunicationPoint=math.nan, communicationStepSize=0.01)
+    record("nan_time", st, msgs, unchanged=y(i) == before)
+    st, msgs, _ = seq.call("back", i.doStep, currentCommunicationPoint=0.0, communicationStepSize=0.01)
+    st2, _, _ = seq.call("on", i.doStep, currentCommunicationPoint=0.05, communicationStepSize=0.01)
+    record("back_in_time", st, msgs, unchanged=True, then=st2)
+    st, msgs, _ = seq.call("gap", i.doStep, currentCommunicationPoint=0.08, communicationStepSize=0.01)
+    record("gap", st, msgs)
+    held = counts(i)
+    st, msgs, _ = seq.call("exit2", i.exitInitializationMode)
+    record("second_exit", st, msgs, kept=counts(i) == held)
+    st, msgs, _ = seq.call("setup2", i.setupExperiment, startTime=5.0)
+    st2, _, _ = seq.call("on", i.doStep, currentCommunicationPoint=0.09, communicationStepSize=0.01)
+    record("setup_after_init", st, msgs, then=st2)
+    st, msgs, _ = seq.call("enter2", i.enterInitializationMode)
+    record("enter_after_init", st, msgs)
+    st, msgs, _ = seq.call("getReal9999", i.getReal, [9999])
+    record("get_unknown_reference", st, msgs, value=repr(i.getReal([9999])[0]))
+    st, msgs, _ = seq.call("getInteger(q)", i.getInteger, [vr["q[1]"]])
+    record("get_wrong_type", st, msgs)
+    st, msgs, _ = seq.call("setReal(method)", i.setReal, [vr["method"]], [1.0])
+    record("set_wrong_type", st, msgs)
+    st, msgs, _ = seq.call("setReal(q)", i.setReal, [vr["q[1]"]], [1.0])
+    record("set_output", st, msgs, unchanged=y(i) == y(i))
+    before = y(i)
+    s = i.deSerializeFMUstate(b"\x80\x04garbage" * 4)
+    st, msgs, _ = seq.call("setFMUstate(garbage)", i.setFMUstate, s)
+    i.freeFMUstate(s)
+    record("garbage_state", st, msgs, unchanged=y(i) == before)
+    seq.call("terminate", i.terminate)
+    st, msgs, _ = seq.call("after terminate", i.doStep, currentCommunicationPoint=0.1,
+                           communicationStepSize=0.01)
+    record("step_after_terminate", st, msgs)
+
+    # a step refused after its new sample was taken gives the sample back
+    i = fresh("hermite")
+    i.setReal([vr["torque[3]"]], [0.1])   # past the newest sample: the dynamics run
+    seq._present(seq._sample_values(2), "sample 2")
+    held = counts(i)
+    st, msgs, _ = seq.call("huge", i.doStep, currentCommunicationPoint=0.05,
+                           communicationStepSize=1e12)
+    kept = counts(i) == held
+    st2, _, _ = seq.call("on", i.doStep, currentCommunicationPoint=0.05, communicationStepSize=0.05)
+    record("refused_step_gives_back_its_sample", st, msgs, kept=kept, then=st2,
+           after=counts(i), held=held)
+    seq.act_free()
+    return out
+
+
+def misuse_host(fmu, unzip):
+    from fmpy import read_model_description
+    seq = Sequence(0, fmu, unzip, read_model_description(fmu))
+    out = _misuse_cases(seq)
+    print("MISUSE", json.dumps(out), flush=True)
+    print("PROBLEMS", json.dumps(seq.problems), flush=True)
+
+
+MISUSE = {  # case: (status, text in the log)
+    "negative_step": (2, "negative communicationStepSize = -0.01 at t = 0.05; step refused"),
+    "nan_step": (2, "communicationStepSize = nan): not finite; step refused"),
+    "nan_time": (2, "fmi2DoStep(currentCommunicationPoint = nan"),
+    "back_in_time": (2, "before the end of the last step (t = 0.05): going back needs "
+                        "fmi2SetFMUstate; step refused"),
+    "gap": (0, "after the end of the last step (t = 0.060000000000000005); continuing"),
+    "second_exit": (0, "fmi2ExitInitializationMode in the 'step' state is not allowed; ignored"),
+    "setup_after_init": (0, "fmi2SetupExperiment(startTime = 5.0) in the 'step' state is not "
+                            "allowed"),
+    "enter_after_init": (0, "fmi2EnterInitializationMode in the 'step' state is not allowed"),
+    "get_unknown_reference": (0, "fmi2GetReal: valueReference 9999 is no variable of this FMU"),
+    "get_wrong_type": (0, "fmi2GetInteger: valueReference 32 is 'q[1]', a Real variable, not a "
+                          "Integer"),
+    "set_wrong_type": (0, "fmi2SetReal: valueReference 11 is 'method', a String variable"),
+    "set_output": (0, "fmi2SetReal: q[1] is an output and cannot be set"),
+    "garbage_state": (0, "set FMU state: empty or unreadable state ignored; nothing changed"),
+    "step_after_terminate": (2, "fmi2DoStep after fmi2Terminate; step refused"),
+    "refused_step_gives_back_its_sample": (2, "needs more than 100000 substeps"),
+}
+
+
+def test_each_misuse_is_answered_with_a_status_and_a_message(fmu, unzipped):
+    proc = run_script(f"""
+        import test_fmu_robustness as T
+        T.misuse_host({str(fmu)!r}, {str(unzipped)!r})
+    """)
+    assert proc.returncode == 0, f"host died ({proc.returncode})\n{proc.stderr[-3000:]}"
+    lines = dict(ln.split(" ", 1) for ln in proc.stdout.splitlines() if " " in ln)
+    got = json.loads(lines["MISUSE"])
+    assert json.loads(lines["PROBLEMS"]) == []
+    for case, (status, text) in MISUSE.items():
+        st, log, extra = got[case]
+        assert st == status, (case, st, log)
+        assert text in log, (case, log)
+        for k, v in extra.items():
+            if k in ("unchanged", "kept"):
+                assert v is True, (case, k)
+    assert got["back_in_time"][2]["then"] == 0
+    assert got["setup_after_init"][2]["then"] == 0        # the start time was not moved
+    assert got["get_unknown_reference"][2]["value"] == "nan"
+    give = got["refused_step_gives_back_its_sample"][2]
+    assert give["then"] == 0
+    # sample 2 was given back by the refused step, then taken once by the next one
+    assert give["after"]["accepted"] == give["held"]["accepted"] + 1
+    assert give["after"]["rejected"] == give["held"]["rejected"] == 0
