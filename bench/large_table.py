@@ -13,9 +13,11 @@ set size (``VmHWM`` of /proc/self/status) is its own. The child measures, after 
 package (its RSS there is the baseline):
 
 * ``read``: ``read_table(path)``;
-* ``build``: ``table.interpolator("hermite")``;
+* ``build``: ``table.interpolator("hermite")``, best of 3 (wall, and the
+  user CPU time of that run: the system time of mapping large temporaries
+  varies from run to run);
 * ``eval``: evaluating attitude and rate at as many query times as samples
-  (uniformly random over the span, sorted);
+  (uniformly random over the span, sorted), best of 3;
 * ``peak``: peak RSS minus the baseline, in bytes per sample.
 
 The figures printed are ratios against the smallest size measured in the same
@@ -59,15 +61,26 @@ t0 = time.perf_counter()
 table = read_table(path)
 t1 = time.perf_counter()
 after_read = rss()
-itp = table.interpolator("hermite")
-t2 = time.perf_counter()
+# build and evaluate: best of 3 (wall), and the user and system CPU time of that best build
+build = (float("inf"), 0.0, 0.0)
+for _ in range(3):
+    r0 = resource.getrusage(resource.RUSAGE_SELF)
+    s0 = time.perf_counter()
+    itp = table.interpolator("hermite")
+    s1 = time.perf_counter()
+    r1 = resource.getrusage(resource.RUSAGE_SELF)
+    if s1 - s0 < build[0]:
+        build = (s1 - s0, r1.ru_utime - r0.ru_utime, r1.ru_stime - r0.ru_stime)
 g = np.random.default_rng(1)
 tq = np.sort(g.uniform(table.t[0], table.t[-1], n))
-t3 = time.perf_counter()
-q, w = itp(tq)
-t4 = time.perf_counter()
+ev = float("inf")
+for _ in range(3):
+    s0 = time.perf_counter()
+    q, w = itp(tq)
+    ev = min(ev, time.perf_counter() - s0)
 ok = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(w)) and len(table) == n)
-print(json.dumps(dict(read=t1 - t0, build=t2 - t1, eval=t4 - t3, base=base,
+print(json.dumps(dict(read=t1 - t0, build=build[0], eval=ev, base=base,
+                      build_user=build[1], build_sys=build[2],
                       read_mem=after_read - base, peak=rss() - base, ok=ok)))
 """
 
@@ -120,15 +133,16 @@ def main(argv=None):
                 rows.append(r)
                 os.remove(path)
                 print(f"{fmt} {n:>9,d}: file {size / n:6.1f} B/sample, write {wt:7.2f} s, "
-                      f"read {r['read']:7.2f} s, build {r['build']:6.3f} s, eval {r['eval']:6.3f} s, "
+                      f"read {r['read']:7.2f} s, build {r['build']:6.3f} s (user {r['build_user']:.3f}, "
+                      f"system {r['build_sys']:.3f}), eval {r['eval']:6.3f} s, "
                       f"RSS +{r['read_mem'] / n:6.0f} B/sample after read, peak +{r['peak'] / n:6.0f} "
                       f"B/sample (baseline {r['base'] / 2**20:.0f} MiB), finite {r['ok']}", flush=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     print()
     print("Scaling against the smallest size of the same format (1.00 = linear):")
-    print(f"{'format':6s} {'samples':>10s} {'size x':>7s} {'read':>6s} {'build':>6s} {'eval':>6s} "
-          f"{'peak mem':>9s} {'marginal B/sample':>18s}")
+    print(f"{'format':6s} {'samples':>10s} {'size x':>7s} {'read':>6s} {'build':>6s} {'user':>6s} "
+          f"{'eval':>6s} {'peak mem':>9s} {'marginal B/sample':>18s}")
     for fmt in args.formats:
         rs = [r for r in rows if r["fmt"] == fmt]
         a = rs[0]
@@ -137,7 +151,8 @@ def main(argv=None):
             # marginal memory: (peak(n) - peak(anchor)) / (n - anchor), free of fixed costs
             marg = (r["peak"] - a["peak"]) / (r["n"] - a["n"]) if r["n"] > a["n"] else float("nan")
             print(f"{fmt:6s} {r['n']:>10,d} {k:>7.0f} {r['read'] / a['read'] / k:6.2f} "
-                  f"{r['build'] / a['build'] / k:6.2f} {r['eval'] / a['eval'] / k:6.2f} "
+                  f"{r['build'] / a['build'] / k:6.2f} {r['build_user'] / a['build_user'] / k:6.2f} "
+                  f"{r['eval'] / a['eval'] / k:6.2f} "
                   f"{(r['peak'] / a['peak'] / k) if a['peak'] > 0 else float('nan'):9.2f} "
                   f"{marg:18.0f}")
     if not all(r["ok"] for r in rows):
