@@ -915,3 +915,10 @@ def test_each_misuse_is_answered_with_a_status_and_a_message(fmu, unzipped):
     # sample 2 was given back by the refused step, then taken once by the next one
     assert give["after"]["accepted"] == give["held"]["accepted"] + 1
     assert give["after"]["rejected"] == give["held"]["rejected"] == 0
+
+
+def test_an_old_sample_is_ignored_whatever_its_rate():
+    # an old time tag loses nothing when ignored: its (bad) rate must not refuse the step
+    s = _seeded(n=2)
+    q0, _ = truth(0.0)
+    assert s.add(0.05, q0, (0.0, 1e300, 0.0))[0] == "old"

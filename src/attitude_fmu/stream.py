@@ -404,14 +404,14 @@ class SampleStream:
         for i, x in enumerate(w):
             if not math.isfinite(x):
                 raise ValueError(f"sample.w[{i + 1}] = {x!r} is not finite; sample at t = {t!r} refused.")
-        if not _rate_ok(w):
-            raise ValueError(f"sample.w = {[float(x) for x in w]} rad/s is faster than {MAX_RATE:g} "
-                             f"rad/s (wrong units?); sample at t = {t!r} refused.")
         if not self.is_new(t):
             if t < self._newest_t - TIME_TOLERANCE * max(1.0, abs(t)):
                 return "old", (f"sample.t = {t!r} is older than the newest sample held "
                                f"(t = {self._newest_t!r}); sample ignored.")
             return "same", None
+        if not _rate_ok(w):
+            raise ValueError(f"sample.w = {[float(x) for x in w]} rad/s is faster than {MAX_RATE:g} "
+                             f"rad/s (wrong units?); sample at t = {t!r} refused.")
         x, y, z, s = (float(v) for v in q)
         big = max(abs(x), abs(y), abs(z), abs(s))
         if big == 0.0:
