@@ -398,9 +398,11 @@ class Attitude(Fmi2Slave):
         if s - s != 0.0:  # some input is NaN or inf
             for k, (name, x) in enumerate(zip(_INPUT_NAMES, u)):
                 if not math.isfinite(x):
+                    msg = f"input {name} = {x!r} is not finite; step refused."
                     if k <= _ST and self._touched and u[_ST] != self._last_st:
                         self._count_rejection(u[_ST])  # a new sample with a NaN: rejected
-                    return self._refuse(f"input {name} = {x!r} is not finite; step refused.")
+                        msg += f" (The sample at sample.t = {u[_ST]!r} is rejected.)"
+                    return self._refuse(msg)
         st = u[_ST]
         if self._touched and st != self._last_st:
             stream = self._stream

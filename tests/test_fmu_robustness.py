@@ -922,3 +922,246 @@ def test_an_old_sample_is_ignored_whatever_its_rate():
     s = _seeded(n=2)
     q0, _ = truth(0.0)
     assert s.add(0.05, q0, (0.0, 1e300, 0.0))[0] == "old"
+
+
+# ====================================================================== no sample lost
+LOST_STEP = 0.01   # s, communication step (sample times are on its grid)
+LOST_SAMPLES = 40  # truth samples streamed at 10 Hz
+
+
+def _lost_schedule():
+    """Good samples k = 0..N-1 and the bad ones presented just before some of them.
+
+    Returns {k: (kind, time tag, q, w)} of the bad sample presented at the step
+    where good sample k is first presented (between t_{k-1} and t_k).
+    """
+    bad = {}
+    for k, kind in [(3, "nan_q"), (7, "zero_q"), (11, "old"), (15, "fast"), (19, "nan_w"),
+                    (23, "old"), (27, "zero_q"), (31, "fast"), (35, "nan_t")]:
+        tag = (k - 0.5) * PERIOD
+        q, w = truth(tag)
+        q, w = list(q), list(w)
+        if kind == "nan_q":
+            q[1] = math.nan
+        elif kind == "zero_q":
+            q = [0.0] * 4
+        elif kind == "old":
+            tag = (k - 2.5) * PERIOD            # older than sample k-1, already held
+        elif kind == "fast":
+            w = [0.0, 0.0, 2e6]                 # rad/s: a unit error
+        elif kind == "nan_w":
+            w[2] = math.nan
+        elif kind == "nan_t":
+            tag = math.nan
+        bad[k] = (kind, tag, q, w)
+    return bad
+
+
+def lost_host(fmu, unzip, method):
+    """Stream the schedule; print the FMU's counters, log and the outputs at sample times."""
+    from fmpy import read_model_description
+    seq = Sequence(0, fmu, unzip, read_model_description(fmu))
+    vr = seq.vr
+    seq.act_instantiate()
+    i = seq.inst
+    i.setupExperiment(startTime=0.0)
+    i.enterInitializationMode()
+    i.setString([vr["method"]], [method])
+    seq._present(seq._sample_values(0), "sample 0")
+    i.exitInitializationMode()
+    bad = _lost_schedule()
+    logs, outputs, statuses = [], {}, []
+    per = int(round(PERIOD / LOST_STEP))
+    n_steps = (LOST_SAMPLES - 1) * per
+    for n in range(n_steps):
+        t = n * LOST_STEP
+        k = n // per + 1                         # sample k presented from t_{k-1}
+        tries = [seq._sample_values(k)]
+        if n % per == 0 and k in bad:
+            kind, tag, q, w = bad[k]
+            v = {f"sample.q[{j + 1}]": q[j] for j in range(4)}
+            v.update({f"sample.w[{j + 1}]": w[j] for j in range(3)})
+            v["sample.t"] = tag
+            tries.insert(0, v)
+        for v in tries:                          # a refused step is retried (as Ecos does)
+            names = list(v)
+            i.setReal([vr[x] for x in names], [v[x] for x in names])
+            st, msgs, _ = seq.call("doStep", i.doStep, currentCommunicationPoint=t,
+                                   communicationStepSize=LOST_STEP)
+            logs += [text for _, text in msgs]
+            statuses.append(st)
+            if st == 0:
+                break
+        assert st == 0, (t, logs[-3:])
+        if (n + 1) % per == 0:
+            outputs[(n + 1) // per] = i.getReal([vr[x] for x in OUT])
+    counts = i.getInteger([vr["samples"], vr["accepted"], vr["rejected"]])
+    seq.act_free()
+    print("LOST", json.dumps({"counts": counts, "logs": logs, "outputs": outputs,
+                              "statuses": statuses, "problems": seq.problems}), flush=True)
+
+
+@pytest.mark.parametrize("method", ["hermite", "slerp"])
+def test_no_sample_lost_each_is_used_or_rejected_with_its_reason(fmu, unzipped, method):
+    proc = run_script(f"""
+        import test_fmu_robustness as T
+        T.lost_host({str(fmu)!r}, {str(unzipped)!r}, {method!r})
+    """)
+    assert proc.returncode == 0, f"host died ({proc.returncode})\n{proc.stderr[-3000:]}"
+    res = json.loads(next(ln for ln in proc.stdout.splitlines()
+                          if ln.startswith("LOST ")).split(" ", 1)[1])
+    assert res["problems"] == []
+    bad = _lost_schedule()
+    held, accepted, rejected = res["counts"]
+    # every sample streamed is counted once: the good ones taken, the bad ones rejected
+    assert accepted == LOST_SAMPLES and rejected == len(bad)
+    assert held <= 3                                   # the window (2) plus the newest
+    log = "\n".join(res["logs"])
+    reasons = {"nan_q": "input sample.q[2] = nan is not finite", "zero_q": "is a zero quaternion",
+               "old": "is older than the newest sample held", "fast": "is faster than 1e+06 rad/s",
+               "nan_w": "input sample.w[3] = nan is not finite",
+               "nan_t": "input sample.t = nan is not finite"}
+    for k, (kind, tag, _, _) in bad.items():
+        # each rejected sample is in the log with its time tag and its reason
+        line = next((ln for ln in res["logs"] if repr(tag) in ln and reasons[kind] in ln), None)
+        assert line is not None, (kind, tag, log[-3000:])
+    # the refused steps are exactly those that presented a NaN/zero/fast sample
+    assert res["statuses"].count(2) == sum(kind != "old" for kind, *_ in bad.values())
+    # every accepted sample is used: the output passes through it at its time
+    # (an interpolation reproduces its samples, to rounding: a few 1e-16 rad)
+    for k, y in res["outputs"].items():
+        q, w = truth(int(k) * PERIOD)
+        assert att_angle(y[:4], q) < 1e-14, k
+        if method == "hermite":   # hermite also reproduces the sample rates
+            assert np.allclose(y[4:], w, rtol=0, atol=1e-12), k
+
+
+# ====================================================================== soak
+SOAK_STEPS = 100_000          # 1 ms steps: 100 s streamed at 10 Hz (~5 s of CPU)
+# KiB, RSS growth allowed between 20k and 100k steps. Measured: ~200 KiB, a
+# growth that levels off by ~200k steps (the allocator warming up: 0 KiB from
+# 200k to 1M, docs/robustness.md). A leak of one 32-byte object per step would
+# add 2.5 MiB over these 80k steps, one 1 KiB interpolator per sample 0.8 MiB.
+SOAK_GROWTH_KIB = 640
+SOAK_ACCURACY = 3e-7          # rad, hermite at 10 Hz on the truth (test_fmu.ACCURACY)
+
+
+def test_soak_memory_stays_flat_and_outputs_finite(fmu):
+    from fmu_helpers import HERE
+    proc = run_script(f"""
+        import runpy, sys
+        sys.argv = ["soak", "--steps", "{SOAK_STEPS}", "--checkpoints", "20000,{SOAK_STEPS}",
+                    "--fmu", {str(fmu)!r}, "--json"]
+        runpy.run_path({str(HERE.parent / "bench" / "soak.py")!r}, run_name="__main__")
+    """, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    first, last = res["checkpoints"]
+    assert (first["steps"], last["steps"]) == (20000, SOAK_STEPS)
+    assert last["rss_kib"] - first["rss_kib"] < SOAK_GROWTH_KIB, res["checkpoints"]
+    assert res["bad_outputs"] == 0
+    assert res["max_error_rad"] < SOAK_ACCURACY
+    # every sample streamed was taken, none lost or rejected; only the window is held
+    assert res["accepted"] == res["presented"] == SOAK_STEPS // 100 + 1
+    assert res["rejected"] == 0 and res["held_max"] <= 3
+
+
+# ====================================================================== coexistence
+COEXIST = {"hermite": {"method": "hermite"},
+           "slerp_delayed": {"method": "slerp", "delay": 0.05},
+           "plant": {"method": "propagate", "J[1,1]": 3.0, "J[2,2]": 2.0, "J[3,3]": 1.5}}
+
+
+@pytest.fixture(scope="module")
+def passthrough(tmp_path_factory):
+    import subprocess
+    import sys
+    from fmu_helpers import HERE
+    dest = tmp_path_factory.mktemp("passthrough")
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
+                    str(HERE.parent / "bench" / "passthrough" / "PassThrough.py"), "-d", str(dest),
+                    "--no-external-tool"], check=True, capture_output=True)
+    return dest / "PassThrough.fmu"
+
+
+def coexist_host(fmu, passthrough, together, steps=60, h=0.01):
+    """Run the COEXIST instances (with the pass-through FMU loaded too, if ``together``)."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    md = read_model_description(fmu)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    unzip = extract(fmu)
+
+    def make(name, params):
+        inst = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier="Attitude",
+                         instanceName=name)
+        inst.instantiate()
+        inst.setupExperiment(startTime=0.0)
+        inst.enterInitializationMode()
+        for k, v in params.items():
+            (inst.setString if isinstance(v, str) else inst.setReal)([vr[k]], [v])
+        inst.setReal([vr[n] for n in INPUTS], _inputs(0))
+        inst.exitInitializationMode()
+        return inst
+
+    def _inputs(k, torque=0.02):
+        q, w = truth(k * PERIOD)
+        return list(q) + list(w) + [k * PERIOD, 0.0, 0.0, torque]
+
+    out = {name: [] for name in COEXIST}
+    pt_out = []
+    if together:
+        pmd = read_model_description(passthrough)
+        pvr = {v.name: v.valueReference for v in pmd.modelVariables}
+        pt = FMU2Slave(guid=pmd.guid, unzipDirectory=extract(passthrough),
+                       modelIdentifier="PassThrough", instanceName="pt")
+        pt.instantiate()
+        pt.setupExperiment(startTime=0.0)
+        pt.enterInitializationMode()
+        pt.exitInitializationMode()
+        insts = {name: make(name, p) for name, p in COEXIST.items()}
+        groups = [insts]
+    else:
+        groups = [{name: make(name, p)} for name, p in COEXIST.items()]
+    for group in groups:  # alone: one instance after the other; together: interleaved
+        for n in range(steps):
+            k = int(n * h / PERIOD + 1e-9) + 1
+            for name, inst in group.items():
+                inst.setReal([vr[x] for x in INPUTS], _inputs(k))
+                inst.doStep(currentCommunicationPoint=n * h, communicationStepSize=h)
+                out[name].append(inst.getReal([vr[x] for x in OUT]))
+            if together:
+                pt.setReal([pvr[x] for x in INPUTS], _inputs(k))
+                pt.doStep(currentCommunicationPoint=n * h, communicationStepSize=h)
+                pt_out.append((pt.getReal([pvr[x] for x in OUT]), _inputs(k)[:7]))
+        for inst in group.values():
+            inst.terminate()
+            inst.freeInstance()
+    if together:
+        pt.terminate()
+        pt.freeInstance()
+    print("COEXIST", json.dumps({"out": out, "pt": pt_out}), flush=True)
+
+
+def test_beside_another_pythonfmu_fmu_instances_run_side_by_side_independently(fmu, passthrough):
+    runs = {}
+    for together in (False, True):
+        proc = run_script(f"""
+            import test_fmu_robustness as T
+            T.coexist_host({str(fmu)!r}, {str(passthrough)!r}, {together!r})
+        """)
+        assert proc.returncode == 0, f"host died ({proc.returncode})\n{proc.stderr[-3000:]}"
+        runs[together] = json.loads(next(ln for ln in proc.stdout.splitlines()
+                                         if ln.startswith("COEXIST ")).split(" ", 1)[1])
+    alone, both = runs[False]["out"], runs[True]["out"]
+    for name in COEXIST:
+        # side by side (interleaved, next to the pass-through) = alone, to the bit
+        assert both[name] == alone[name], name
+        assert all(math.isfinite(x) for row in both[name] for x in row)
+    assert both["hermite"] != both["slerp_delayed"] != both["plant"]
+    # the pass-through did its own job: its outputs are its sample inputs
+    assert all(y == u for y, u in runs[True]["pt"]) and len(runs[True]["pt"]) == 60
+    # and each Attitude instance did its: hermite on the truth (4th order at 10 Hz)
+    for n, y in enumerate(both["hermite"]):
+        q, _ = truth((n + 1) * 0.01)
+        assert att_angle(y[:4], q) < SOAK_ACCURACY
