@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, note, settings
+from hypothesis import assume, given, note, settings
 from hypothesis import strategies as st
 
 import strategies as S
@@ -279,12 +279,29 @@ def _dynamics_runs(draw, adaptive=True):
     return kw
 
 
+#: Largest amplification of rounding by an unstable spin accepted in the
+#: invariance tests of the integrators (cases beyond are skipped).
+MAX_GROWTH = 1e4
+
+
 def _dyn_tol(kw):
+    """Rounding budgets (rad, rad/s) of an integration: per step, times the
+    turns, times the growth of perturbations of a spin near the intermediate
+    axis (Dzhanibekov): at most exp(lambda span) with lambda =
+    |w| sqrt((I3 - I2)(I2 - I1) / (I1 I3)), principal moments I1 <= I2 <= I3.
+    Torques are small here (they change the rate by ~1 rad/s at most), so
+    the bound takes |w| + 1 rad/s."""
     t = np.asarray(kw["t"])
     span = max(t[-1] - t[0], 1e-300)
     steps = 2000.0 if kw.get("step") is None else min(2000.0, span / kw["step"] + t.size)
     wn = float(np.linalg.norm(kw["w0"]))
-    return ROUNDING * steps * (1.0 + wn * span), ROUNDING * steps * (1.0 + wn)
+    I1, I2, I3 = np.linalg.eigvalsh(np.asarray(kw["inertia"], dtype=float))
+    lam = (wn + (0.0 if kw.get("torque") is None else 1.0)) * math.sqrt(
+        max((I3 - I2) * (I2 - I1), 0.0) / (I1 * I3))
+    growth = math.exp(min(lam * span if t.size > 1 else 0.0, 700.0))
+    assume(growth <= MAX_GROWTH)
+    return (ROUNDING * steps * growth * (1.0 + wn * span),
+            ROUNDING * steps * growth * (1.0 + wn))
 
 
 @settings(max_examples=S.examples(40), deadline=None)
@@ -374,3 +391,46 @@ def test_propagate_coarse_steps_finite_or_valueerror(J, axis, log_turn, log_rate
     t = [0.0, 200.0 * step]
     _finite_or_valueerror(lambda: propagate([0.0, 0.0, 0.0, 1.0], w0, t, inertia=J, method=method,
                                             step=step))
+
+
+# ---------------------------------------------------------------------------
+# The returned rate is the derivative of the returned attitude (the design's
+# contract, w = 2 vec(q* (x) q')), over generated motions
+
+#: Central-difference check: relative step h / T, and the tolerance on
+#: |w_fd - w| T (rad) per (1 + turn per interval)^2: truncation
+#: ~ (h a / T)^2 and rounding ~ eps T / h, both scaled by the turn a.
+#: Measured on 1500 random motions: at most 0.12 of the tolerance
+#: (polynomial degree 5 on uneven intervals), median 1e-4 .. 1e-8.
+KINEMATIC_STEP = 1e-5
+KINEMATIC = 1e-8
+
+
+@ONE
+@given(st.sampled_from([v for v in S.VARIANTS if v.method != "propagate"]), st.data())
+def test_rate_is_derivative_of_attitude(var, data):
+    """``propagate`` is left out: its rate is the integrated state, equal to
+    the attitude's derivative only to the integration error."""
+    m = _variant_motion(var, data.draw)
+    tq = data.draw(S.interior_queries(m.t))
+    itp = Interpolator(m.t, m.q, m.w_arg, var.method, **_options(var, m))
+    i = np.clip(np.searchsorted(m.t, tq, side="right") - 1, 0, m.t.size - 2)
+    T = m.t[i + 1] - m.t[i]
+    a = 1.0 + m.max_angle
+    ulp = np.spacing(np.abs(tq))
+    # intervals of fewer than 1e5 ulps of their time leave no room for a difference quotient
+    assume(np.all(T > 1e5 * ulp))
+    h = np.maximum(KINEMATIC_STEP * T / a, 100.0 * ulp)
+    tp, tm = tq + h, tq - h
+    q, w = itp(tq)
+    qp, _ = itp(tp)
+    qm, _ = itp(tm)
+    if not var.unit:
+        q, qp, qm = (x / np.linalg.norm(x, axis=-1, keepdims=True) for x in (q, qp, qm))
+    dq = (qp - qm) / (tp - tm)[:, None]
+    w_fd = 2.0 * Q.multiply(Q.conjugate(q), dq)[:, :3]
+    err = np.linalg.norm(w_fd - w, axis=-1) * T
+    # rounding of the normalized time u = (t - t_i) / T at a time offset |t|:
+    # eps (1 + |t| / T) in u, divided by the step h / T
+    rounding = 8.0 * EPS * (1.0 + np.abs(tq) / T) * (T / h) * a
+    assert np.all(err <= KINEMATIC * a**2 + rounding), f"max |w_fd - w| T = {err.max():.3g} rad"
