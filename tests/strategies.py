@@ -215,7 +215,8 @@ def motions(draw, rates=None, min_n=2, max_n=MAX_SAMPLES, max_angle=None):
     v0 = draw(unit_vectors()) * (top / T.max())
     g = _rng(draw(st.integers(0, 2**32 - 1)))
     dv = g.normal(size=(n - 1, 3))
-    dv *= (change * draw(st.floats(0.0, 1.0)) / (T.max() * np.maximum(np.linalg.norm(dv, axis=1), 1e-300)))[:, None]
+    dn = np.maximum(np.linalg.norm(dv, axis=1), 1e-300)
+    dv *= (change * draw(st.floats(0.0, 1.0)) / (T.max() * dn))[:, None]
     # the rate of interval i is v0 + dv_i: two neighbours differ by at most
     # 2 * change / T_max, so the rate prediction is off by at most ~change rad
     v = v0 + dv
@@ -483,9 +484,10 @@ def cases(draw, variants=VARIANTS, corrupt=None):
 
 
 @st.composite
-def propagate_cases(draw):
+def propagate_cases(draw, valid_only=False, fixed_step=False):
     """A call of ``dynamics.propagate``: valid or corrupted.
 
+    ``valid_only``: no corruption; ``fixed_step``: no dopri5.
     Returns (kwargs, expect_error, what); ``expect_error`` None: either.
     """
     n = draw(st.integers(1, 12))
@@ -496,7 +498,7 @@ def propagate_cases(draw):
     J = draw(inertias())
     jmin = float(np.linalg.eigvalsh(J)[0])
     rate = draw(unit_vectors()) * 10.0 ** draw(st.floats(-9.0, 3.0))
-    method = draw(st.sampled_from(["rk4", "rkmk4", "dopri5", "splitting"]))
+    method = draw(st.sampled_from(["rk4", "rkmk4", "splitting"] + ([] if fixed_step else ["dopri5"])))
     q0 = draw(unit_quaternions()) * (1.0 + draw(st.floats(-9e-4, 9e-4)))
     tk = draw(st.sampled_from(["none", "constant", "samples", "callable"]))
     # torque up to what changes the rate by ~1 rad/s over the span
@@ -533,9 +535,9 @@ def propagate_cases(draw):
     if method == "dopri5":
         kw["step"] = None if draw(st.booleans()) else max(span / 20.0, 1e-9)
         kw["rtol"] = draw(st.sampled_from([1e-9, 1e-6, 1e-3]))
-    what = draw(st.sampled_from(("valid",) * 6 + ("nan_q0", "zero_q0", "far_q0", "nan_w0", "inf_t",
-                                                   "duplicate_t", "bad_inertia", "bad_step",
-                                                   "bad_method", "shape_w0", "bad_torque")))
+    bad = ("nan_q0", "zero_q0", "far_q0", "nan_w0", "inf_t", "duplicate_t", "bad_inertia",
+           "bad_step", "bad_method", "shape_w0", "bad_torque")
+    what = "valid" if valid_only else draw(st.sampled_from(("valid",) * 6 + bad))
     err = True
     if what == "valid":
         err = False

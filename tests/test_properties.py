@@ -12,8 +12,12 @@ where it must be:
 * time-shift invariance: ``t + c`` gives the same output at ``tq + c``;
 * time reversal: ``(-t, q, -w)`` reversed gives the same attitude at ``-tq``
   and the rate negated, for the symmetric methods (all but ``propagate``,
-  which integrates forward from each sample, and slerp with an asymmetric
-  time function).
+  which integrates forward from each sample, polynomial fits over an odd
+  window, and slerp with an asymmetric time function);
+* the returned rate is the derivative of the returned attitude.
+
+A property that failed on a real bug keeps its minimal example as a
+regression test at the end of this file; docs/robustness.md lists them.
 
 Conventions: quaternions ``[x, y, z, w]`` scalar last, reference to body,
 body rates in body axes (rad/s). Attitude error is the sign-invariant angle
@@ -35,14 +39,14 @@ from attitude_fmu import Interpolator, interpolate, propagate
 from attitude_fmu import quaternion as Q
 
 EPS = np.finfo(float).eps
-#: rad: unit-norm departure allowed in an output (a few ulps of the normalization)
+#: Unit-norm departure allowed in an output (dimensionless; the normalization gives a few ulps)
 UNIT_NORM = 1e-12
 #: Rounding budget per unit of conditioning (dimensionless, in units of eps):
 #: the invariances are exact in real arithmetic, so the outputs differ by
 #: rounding only, amplified by the conditioning computed in `_tolerance`.
 ROUNDING = 256 * EPS
 
-ONE = settings(max_examples=S.examples(60), deadline=None)
+ONE = settings(max_examples=S.examples(150), deadline=None)
 
 
 def _angle(a, b):
@@ -57,7 +61,7 @@ def _finite_unit(q, w, unit=True):
         assert np.max(np.abs(n - 1.0)) <= UNIT_NORM, f"norms {n}"
 
 
-def _options(var, m, draw_extra=None):
+def _options(var, m):
     opts = dict(var.options)
     if var.method == "propagate":
         # a step under STABLE_TURN rad of rotation (the integrators' stable range)
@@ -121,14 +125,14 @@ def _run_case(case, call):
     return q, w
 
 
-@settings(max_examples=S.examples(300), deadline=None)
+@settings(max_examples=S.examples(600), deadline=None)
 @given(S.cases())
 def test_interpolate_finite_or_valueerror(case):
     _run_case(case, lambda: interpolate(case.t, case.q, case.tq, case.w, case.variant.method,
                                         **case.options))
 
 
-@settings(max_examples=S.examples(120), deadline=None)
+@settings(max_examples=S.examples(250), deadline=None)
 @given(S.cases(), st.data())
 def test_interpolator_finite_or_valueerror(case, data):
     """The class, its scalar call and its plain-float segments."""
@@ -163,7 +167,7 @@ def test_interpolator_finite_or_valueerror(case, data):
             itp.segment(bad)
 
 
-@settings(max_examples=S.examples(200), deadline=None)
+@settings(max_examples=S.examples(400), deadline=None)
 @given(S.propagate_cases())
 def test_propagate_finite_or_valueerror(pc):
     kw, err, what = pc
@@ -274,8 +278,7 @@ def test_time_reversal(var, data):
 
 @st.composite
 def _dynamics_runs(draw, adaptive=True):
-    kw, _, _ = draw(S.propagate_cases().filter(
-        lambda c: c[2] == "valid" and (adaptive or c[0]["method"] != "dopri5")))
+    kw, _, _ = draw(S.propagate_cases(valid_only=True, fixed_step=not adaptive))
     return kw
 
 
@@ -304,7 +307,7 @@ def _dyn_tol(kw):
             ROUNDING * steps * growth * (1.0 + wn))
 
 
-@settings(max_examples=S.examples(40), deadline=None)
+@settings(max_examples=S.examples(80), deadline=None)
 @given(_dynamics_runs(adaptive=False), S.unit_quaternions())
 def test_propagate_left_invariance(kw, qL):
     """Fixed-step integrators only: dopri5's error norm weighs each quaternion
@@ -317,7 +320,7 @@ def test_propagate_left_invariance(kw, qL):
     assert np.max(np.linalg.norm(w1 - w0, axis=-1)) <= rate
 
 
-@settings(max_examples=S.examples(40), deadline=None)
+@settings(max_examples=S.examples(80), deadline=None)
 @given(_dynamics_runs(), st.sampled_from([1.0, 1e3, -3.5]))
 def test_propagate_time_shift(kw, shift):
     tor = kw.get("torque")
@@ -344,7 +347,8 @@ def test_propagate_time_shift(kw, shift):
 #: propagate(q0, w0, t, inertia, method, step) -> NaN / ZeroDivisionError / "math domain error"
 COARSE_STEP_CASES = [
     pytest.param(([0, 0, 0, 1], [0.2, -0.2, 1.0], [0.0, 100.0], [1.0, 10.0, 9.5], "rk4", 10.0), id="rk4-nan"),
-    pytest.param(([0, 0, 0, 1], [0.2, -0.2, 1.0], [0.0, 100.0], [1.0, 10.0, 9.5], "rkmk4", 10.0), id="rkmk4-nan"),
+    pytest.param(([0, 0, 0, 1], [0.2, -0.2, 1.0], [0.0, 100.0], [1.0, 10.0, 9.5], "rkmk4", 10.0),
+                 id="rkmk4-nan"),
     pytest.param(([0, 0, 0, 1], [1.0, 0.0, 300.0], [0.0, 2.0], [1.0, 1.0, 1.5], "rk4", 0.1),
                  id="rk4-zerodivision"),
     pytest.param(([0, 0, 0, 1], [1.0, 0.0, 300.0], [0.0, 2.0], [1.0, 1.0, 1.5], "rkmk4", 0.1),
@@ -377,7 +381,7 @@ def test_interpolator_propagate_coarse_step_regression():
                                               extrapolate=True))
 
 
-@settings(max_examples=S.examples(30), deadline=None)
+@settings(max_examples=S.examples(60), deadline=None)
 @given(S.inertias(), S.unit_vectors(), st.floats(0.0, 3.0), st.floats(0.3, 3.0),
        st.sampled_from(["rk4", "rkmk4", "splitting"]))
 def test_propagate_coarse_steps_finite_or_valueerror(J, axis, log_turn, log_rate, method):
