@@ -354,12 +354,16 @@ CORRUPTIONS = (
 
 
 @st.composite
-def cases(draw, variants=VARIANTS, corrupt=None):
-    """A call of the interpolator: valid, or with one corruption (see :data:`CORRUPTIONS`)."""
+def cases(draw, variants=VARIANTS, corrupt=None, max_n=MAX_SAMPLES):
+    """A call of the interpolator: valid, or with one corruption (see :data:`CORRUPTIONS`).
+
+    ``max_n``: most samples (2 for the two-sample float path).
+    """
     var = draw(st.sampled_from(variants))
     rates = True if var.needs_w else (False if var.no_w else None)
     # propagate integrates ~|w| T / 0.6 steps per interval: keep it to ~100
-    m = draw(motions(rates=rates, max_angle=PROPAGATE_MAX_ANGLE if var.method == "propagate" else None))
+    m = draw(motions(rates=rates, max_n=max_n,
+                     max_angle=PROPAGATE_MAX_ANGLE if var.method == "propagate" else None))
     t, q, w = m.t.copy(), m.q.copy(), m.w.copy()
     w_arg = w if m.rates else None
     opts = dict(var.options)

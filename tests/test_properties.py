@@ -438,3 +438,46 @@ def test_rate_is_derivative_of_attitude(var, data):
     # eps (1 + |t| / T) in u, divided by the step h / T
     rounding = 8.0 * EPS * (1.0 + np.abs(tq) / T) * (T / h) * a
     assert np.all(err <= KINEMATIC * a**2 + rounding), f"max |w_fd - w| T = {err.max():.3g} rad"
+
+
+# ---------------------------------------------------------------------------
+# The FMU's float path: two_sample_segment (plain floats, no numpy inside)
+
+TWO_SAMPLE = [v for v in S.VARIANTS if v.method in ("linear", "slerp", "hermite")]
+#: corruptions that do not reach a two-sample segment (queries, dynamics
+#: options, sample counts) or cannot be passed to it as two samples
+NOT_TWO_SAMPLE = {"one_sample", "no_sample", "outside", "outside_extrapolate", "nan_query",
+                  "bad_inertia", "bad_step", "shape_w"}
+
+
+@settings(max_examples=S.examples(300), deadline=None)
+@given(S.cases(variants=TWO_SAMPLE, max_n=2), st.floats(0.0, 1.0))
+def test_two_sample_segment_finite_or_valueerror(case, u):
+    """Finite unit floats or ValueError; valid cases equal the Interpolator's segment."""
+    from attitude_fmu.interpolation import two_sample_segment
+    assume(case.what not in NOT_TWO_SAMPLE)
+    note(f"case: {case.what}, {case.variant!r}")
+    t = np.asarray(case.t, dtype=float)
+    q = np.asarray(case.q, dtype=float)
+    w = None if case.w is None else np.asarray(case.w, dtype=float)
+    opts = {k: v for k, v in case.options.items() if k in ("timing", "mean_rate", "normalize")}
+    ts = float(t[0] + u * (t[1] - t[0])) if np.all(np.isfinite(t)) else 0.0
+    try:
+        seg = two_sample_segment(t[0], q[0].tolist(), t[1], q[1].tolist(),
+                                 None if w is None else w[0].tolist(),
+                                 None if w is None else w[1].tolist(), case.variant.method, **opts)
+        qs, ws = seg(ts)
+    except ValueError as exc:
+        assert str(exc).strip()
+        assert case.expect_error is not False, f"valid input refused ({case.what}): {exc}"
+        return
+    assert case.expect_error is not True, f"invalid input ({case.what}) accepted"
+    assert all(isinstance(x, float) for x in qs + ws)
+    _finite_unit(np.array(qs), np.array(ws), case.variant.unit)
+    if case.expect_error is False:
+        ref = Interpolator(t, q, w, case.variant.method, **opts).segment(0)(ts)
+        ang = float(_angle(np.array(qs), np.array(ref[0])))
+        turn = 1.0 if w is None else 1.0 + float(np.max(np.linalg.norm(w, axis=1))) * (t[1] - t[0])
+        assert ang <= ROUNDING * turn * (1.0 + abs(ts) / (t[1] - t[0]))
+        assert np.linalg.norm(np.subtract(ws, ref[1])) * (t[1] - t[0]) <= ROUNDING * turn**2 * (
+            1.0 + abs(ts) / (t[1] - t[0]))
