@@ -31,8 +31,9 @@ Profiles
 ``ATTITUDE_FMU_HYPOTHESIS=ci`` (default): few examples, derandomized (the
 same examples on every run, so CI is reproducible).
 ``ATTITUDE_FMU_HYPOTHESIS=thorough``: :data:`THOROUGH_FACTOR` times more
-examples, random seeds. :func:`examples` scales a test's example count by the
-active profile's factor.
+examples, random seeds. :func:`profile` gives a test the active profile's
+settings with its example count scaled by the profile's factor; the global
+hypothesis profile is left alone (other test modules use hypothesis too).
 """
 
 from __future__ import annotations
@@ -61,12 +62,20 @@ settings.register_profile("thorough", deadline=None, derandomize=False,
 PROFILE = os.environ.get("ATTITUDE_FMU_HYPOTHESIS", "ci")
 if PROFILE not in ("ci", "thorough"):
     raise RuntimeError(f"ATTITUDE_FMU_HYPOTHESIS must be 'ci' or 'thorough'; got {PROFILE!r}.")
-settings.load_profile(PROFILE)
 
 
 def examples(n: int) -> int:
     """Example count ``n`` of the ci profile, scaled for the active profile."""
     return n * (THOROUGH_FACTOR if PROFILE == "thorough" else 1)
+
+
+def profile(n: int) -> settings:
+    """Settings of the active profile with ``examples(n)`` examples.
+
+    Applied per test (``@S.profile(100)``), so that importing this module
+    does not change the global hypothesis profile of other test modules.
+    """
+    return settings(settings.get_profile(PROFILE), max_examples=examples(n))
 
 
 # ---------------------------------------------------------------------------

@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, note, settings
+from hypothesis import assume, given, note
 from hypothesis import strategies as st
 
 import strategies as S
@@ -46,7 +46,7 @@ UNIT_NORM = 1e-12
 #: rounding only, amplified by the conditioning computed in `_tolerance`.
 ROUNDING = 256 * EPS
 
-ONE = settings(max_examples=S.examples(150), deadline=None)
+ONE = S.profile(150)
 
 
 def _angle(a, b):
@@ -125,14 +125,14 @@ def _run_case(case, call):
     return q, w
 
 
-@settings(max_examples=S.examples(600), deadline=None)
+@S.profile(600)
 @given(S.cases())
 def test_interpolate_finite_or_valueerror(case):
     _run_case(case, lambda: interpolate(case.t, case.q, case.tq, case.w, case.variant.method,
                                         **case.options))
 
 
-@settings(max_examples=S.examples(250), deadline=None)
+@S.profile(250)
 @given(S.cases(), st.data())
 def test_interpolator_finite_or_valueerror(case, data):
     """The class, its scalar call and its plain-float segments."""
@@ -167,7 +167,7 @@ def test_interpolator_finite_or_valueerror(case, data):
             itp.segment(bad)
 
 
-@settings(max_examples=S.examples(400), deadline=None)
+@S.profile(400)
 @given(S.propagate_cases())
 def test_propagate_finite_or_valueerror(pc):
     kw, err, what = pc
@@ -307,7 +307,7 @@ def _dyn_tol(kw):
             ROUNDING * steps * growth * (1.0 + wn))
 
 
-@settings(max_examples=S.examples(80), deadline=None)
+@S.profile(80)
 @given(_dynamics_runs(adaptive=False), S.unit_quaternions())
 def test_propagate_left_invariance(kw, qL):
     """Fixed-step integrators only: dopri5's error norm weighs each quaternion
@@ -320,7 +320,7 @@ def test_propagate_left_invariance(kw, qL):
     assert np.max(np.linalg.norm(w1 - w0, axis=-1)) <= rate
 
 
-@settings(max_examples=S.examples(80), deadline=None)
+@S.profile(80)
 @given(_dynamics_runs(), st.sampled_from([1.0, 1e3, -3.5]))
 def test_propagate_time_shift(kw, shift):
     tor = kw.get("torque")
@@ -381,7 +381,7 @@ def test_interpolator_propagate_coarse_step_regression():
                                               extrapolate=True))
 
 
-@settings(max_examples=S.examples(60), deadline=None)
+@S.profile(60)
 @given(S.inertias(), S.unit_vectors(), st.floats(0.0, 3.0), st.floats(0.3, 3.0),
        st.sampled_from(["rk4", "rkmk4", "splitting"]))
 def test_propagate_coarse_steps_finite_or_valueerror(J, axis, log_turn, log_rate, method):
@@ -450,7 +450,7 @@ NOT_TWO_SAMPLE = {"one_sample", "no_sample", "outside", "outside_extrapolate", "
                   "bad_inertia", "bad_step", "shape_w"}
 
 
-@settings(max_examples=S.examples(300), deadline=None)
+@S.profile(300)
 @given(S.cases(variants=TWO_SAMPLE, max_n=2), st.floats(0.0, 1.0))
 def test_two_sample_segment_finite_or_valueerror(case, u):
     """Finite unit floats or ValueError; valid cases equal the Interpolator's segment."""
