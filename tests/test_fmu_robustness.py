@@ -271,7 +271,10 @@ class Sequence:
               ("table", "/nonexistent/table.csv", True)]
 
     def act_param(self):
-        name, value, bad = self.rng.choice(self.PARAMS)
+        # a bad parameter fails the initialization for the instance's whole life:
+        # one draw in four, so that most instances go on stepping
+        bad_draw = self.rng.random() < 0.25
+        name, value, bad = self.rng.choice([p for p in self.PARAMS if p[2] == bad_draw])
         phase = self.m["phase"]
         vr = [self.vr[name]]
         if isinstance(value, str) or value is None:
