@@ -649,10 +649,14 @@ def unzipped(fmu, tmp_path_factory):
 
 
 def _run_batch(fmu, unzip, seeds):
-    proc = run_script(f"""
+    return _collect(run_script(f"""
         import test_fmu_robustness as T
         T.fuzz_batch({str(fmu)!r}, {list(seeds)!r}, {str(unzip)!r})
-    """, timeout=600)
+    """, timeout=600))
+
+
+def _collect(proc):
+    """(proc, {seed: problems} of the sequences that ended, seeds that started but did not)."""
     started = [int(ln.split()[1]) for ln in proc.stdout.splitlines() if ln.startswith("SEQ-START")]
     ended = {}
     for ln in proc.stdout.splitlines():
@@ -1168,3 +1172,16 @@ def test_beside_another_pythonfmu_fmu_instances_run_side_by_side_independently(f
     for n, y in enumerate(both["hermite"]):
         q, _ = truth((n + 1) * 0.01)
         assert att_angle(y[:4], q) < SOAK_ACCURACY
+
+
+def test_a_host_that_dies_mid_batch_is_reported_with_the_seed():
+    # the harness itself: a subprocess killed inside sequence 7 names seed 7
+    proc = _collect(run_script("""
+        import os
+        print("SEQ-START 6", flush=True)
+        print("SEQ-END 6 []", flush=True)
+        print("SEQ-START 7", flush=True)
+        os.abort()
+    """))
+    _, ended, crashed = proc
+    assert ended == {6: []} and crashed == [7] and proc[0].returncode != 0
