@@ -22,8 +22,8 @@ wherever the step cannot be taken, finite unit outputs, nothing held lost
 after a refusal, and, while only truth samples were accepted, the
 interpolated output on the truth.
 
-Seeds: ``range(ATTITUDE_FMU_SEQUENCES)`` (default 200) of 60 calls each,
-batched over a few subprocesses; a subprocess that dies names the seed it
+Seeds: ``range(ATTITUDE_FMU_SEQUENCES)`` (default 200) of 150 actions each,
+batched 100 to a subprocess; a subprocess that dies names the seed it
 was running.
 
 Conventions: quaternions ``[x, y, z, w]`` scalar last, reference to body;
@@ -203,7 +203,8 @@ class Sequence:
         for s, _ in self.states:
             self.call("freeFMUstate", self.inst.freeFMUstate, s)
         self.states = []
-        self.call("terminate", self.inst.terminate) if self.m["phase"] == "step" else None
+        if self.m["phase"] == "step":
+            self.call("terminate", self.inst.terminate)
         st, _, _ = self.call("freeInstance", self.inst.freeInstance)
         if st:
             self.problem(f"freeInstance: status {st}")
@@ -517,7 +518,6 @@ class Sequence:
         if self.rng.random() < 0.5 and self.states:
             s, snap = self.rng.choice(self.states)
             st, msgs, _ = self.call("setFMUstate", self.inst.setFMUstate, s)
-            own = True
         elif self.blobs:
             blob, snap = self.rng.choice(self.blobs)
             corrupt = self.rng.random() < 0.25
@@ -535,7 +535,6 @@ class Sequence:
                     self.problem(f"setFMUstate(corrupt): status {st}")
                 self.expect_log("setFMUstate with corrupt bytes", msgs, "a bad state")
                 return
-            own = False
         else:
             return
         if st:
@@ -544,7 +543,6 @@ class Sequence:
         self.m = json.loads(json.dumps(snap))
         self.m["refusal_logged"] = False
         self.stats["state_restores"] += 1
-        del own
         if self.m["phase"] == "step" and self.m["out"] is not None:
             out = self.outputs()
             if out is not None and out != self.m["out"]:
