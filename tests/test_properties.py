@@ -381,6 +381,25 @@ def test_interpolator_propagate_coarse_step_regression():
                                               extrapolate=True))
 
 
+#: Float-range corners where finite input gave non-finite output (found by
+#: hand past the generators' ranges; minimal examples)
+_Q2 = [[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.6, 0.8]]
+_W2 = [[0.0, 0.0, 0.1], [0.0, 0.0, 0.1]]
+FLOAT_CORNERS = [
+    # coasting 1e159 rad: the squares inside the exponential overflow -> NaN
+    pytest.param(lambda: interpolate([0.0, 1.0], _Q2, [1e160], _W2, "hermite", extrapolate=True),
+                 id="extrapolate-1e160s-nan"),
+    # a 0.64 rad turn over a subnormal 1e-310 s interval: the rate overflows -> inf
+    pytest.param(lambda: interpolate([0.0, 1e-310], _Q2, [5e-311], None, "slerp"),
+                 id="slerp-subnormal-interval-inf"),
+]
+
+
+@pytest.mark.parametrize("call", FLOAT_CORNERS)
+def test_float_corner_regression(call):
+    _finite_or_valueerror(call, must_name=("t", "t_query", "w"))
+
+
 @S.profile(60)
 @given(S.inertias(), S.unit_vectors(), st.floats(0.0, 3.0), st.floats(0.3, 3.0),
        st.sampled_from(["rk4", "rkmk4", "splitting"]))
