@@ -25,7 +25,7 @@ fmi2Fatal from every call but fmi2DoStep, so "ignored" comes with fmi2OK.
 
 import math
 import os
-import pickle
+import json
 import traceback
 from xml.etree.ElementTree import Element, SubElement
 
@@ -670,13 +670,21 @@ class Attitude(Fmi2Slave):
         self._stream = stream
         self._last_refusal = None
 
+    # Serialized states are JSON (plain numbers, strings, lists; floats round-trip
+    # exactly, inf and NaN as Infinity/NaN): unlike a pickle, bytes from a file
+    # cannot run code when deserialized. Tuples come back as lists; _set_fmu_state
+    # and SampleStream.set_state convert them.
     @staticmethod
     def _fmu_state_to_bytes(state):
-        return pickle.dumps(state, protocol=4)
+        try:
+            return json.dumps(state).encode("utf-8")
+        except Exception:
+            return b"{}"
 
     @staticmethod
     def _fmu_state_from_bytes(state):
         try:
-            return pickle.loads(bytes(state))
+            out = json.loads(bytes(state).decode("utf-8"))
+            return out if isinstance(out, dict) else {}
         except Exception:
             return {}

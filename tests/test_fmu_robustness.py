@@ -846,6 +846,19 @@ def _misuse_cases(seq):
     st, msgs, _ = seq.call("setFMUstate(garbage)", i.setFMUstate, s)
     i.freeFMUstate(s)
     record("garbage_state", st, msgs, unchanged=y(i) == before)
+    # a pickle that would create a file when unpickled: state bytes must never run code
+    import pickle
+    import tempfile
+    marker = os.path.join(tempfile.mkdtemp(), "ran")
+
+    class Evil:
+        def __reduce__(self):
+            return (open, (marker, "w"))
+
+    s = i.deSerializeFMUstate(pickle.dumps(Evil()))
+    st, msgs, _ = seq.call("setFMUstate(pickle)", i.setFMUstate, s)
+    i.freeFMUstate(s)
+    record("pickle_state", st, msgs, unchanged=y(i) == before, ran=os.path.exists(marker))
     seq.call("terminate", i.terminate)
     st, msgs, _ = seq.call("after terminate", i.doStep, currentCommunicationPoint=0.1,
                            communicationStepSize=0.01)
@@ -891,6 +904,7 @@ MISUSE = {  # case: (status, text in the log)
     "set_wrong_type": (0, "fmi2SetReal: valueReference 11 is 'method', a String variable"),
     "set_output": (0, "fmi2SetReal: q[1] is an output and cannot be set"),
     "garbage_state": (0, "set FMU state: empty or unreadable state ignored; nothing changed"),
+    "pickle_state": (0, "set FMU state: empty or unreadable state ignored; nothing changed"),
     "step_after_terminate": (2, "fmi2DoStep after fmi2Terminate; step refused"),
     "refused_step_gives_back_its_sample": (2, "needs more than 100000 substeps"),
 }
@@ -915,6 +929,7 @@ def test_each_misuse_is_answered_with_a_status_and_a_message(fmu, unzipped):
     assert got["back_in_time"][2]["then"] == 0
     assert got["setup_after_init"][2]["then"] == 0        # the start time was not moved
     assert got["get_unknown_reference"][2]["value"] == "nan"
+    assert got["pickle_state"][2]["ran"] is False     # (pickled states, until JSON, ran it)
     give = got["refused_step_gives_back_its_sample"][2]
     assert give["then"] == 0
     # sample 2 was given back by the refused step, then taken once by the next one
