@@ -58,6 +58,10 @@ SPIN = 2.0            # rad/s, spin of the truth about body z
 # interval (docs/fmu.md, "Known limits"), hence its looser bound
 TRUTH_TOL = {"hermite": 1e-6, "polynomial": 1e-6, "linear": 1e-3, "slerp": 1e-3,
              "squad": 1e-2}
+# s, longest sample interval (caught-up samples) whose output is checked on the
+# truth: |w| T = 0.8 rad at the truth's 2 rad/s; over 1.8 s (3.6 rad, beyond pi)
+# positions alone cannot tell the way round (the ambiguity rule)
+MAX_GAP = 0.4
 UNIT = 1e-12          # |q| - 1 allowed on any output (rounding of a normalization)
 
 OUT = ["q[1]", "q[2]", "q[3]", "q[4]", "w[1]", "w[2]", "w[3]"]
@@ -492,6 +496,8 @@ class Sequence:
         # the error grows with the interval as T^4 (rates) or T^2 (positions only);
         # the window of polynomial/squad spans the neighbouring intervals too
         gap = max(b - a for a, b in zip(times, times[1:]))
+        if gap > MAX_GAP:   # the error laws hold for intervals well below pi / |w|
+            return
         order = 4 if method in ("hermite", "polynomial") else 2
         tol = TRUTH_TOL[method] * max(1.0, gap / PERIOD) ** order
         q, _ = truth(tau)
