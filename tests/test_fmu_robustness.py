@@ -1009,7 +1009,7 @@ def lost_host(fmu, unzip, method):
             v.update({f"sample.w[{j + 1}]": w[j] for j in range(3)})
             v["sample.t"] = tag
             tries.insert(0, v)
-        for v in tries:                          # a refused step is retried (as Ecos does)
+        for v in tries:                          # a refused step is retried, same time
             names = list(v)
             i.setReal([vr[x] for x in names], [v[x] for x in names])
             st, msgs, _ = seq.call("doStep", i.doStep, currentCommunicationPoint=t,
