@@ -500,3 +500,15 @@ def test_two_sample_segment_finite_or_valueerror(case, u):
         assert ang <= ROUNDING * turn * (1.0 + abs(ts) / (t[1] - t[0]))
         assert np.linalg.norm(np.subtract(ws, ref[1])) * (t[1] - t[0]) <= ROUNDING * turn**2 * (
             1.0 + abs(ts) / (t[1] - t[0]))
+
+
+def test_two_sample_segment_checks_timing_regression():
+    """Found by the property above (thorough profile): a callable timing with
+    f(0) != 0 is refused by the Interpolator but was accepted, and used, by
+    two_sample_segment ("as for Interpolator")."""
+    from attitude_fmu.interpolation import two_sample_segment
+    q0, q1 = [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.6, 0.8]
+    with pytest.raises(ValueError, match="`timing`"):
+        Interpolator([0.0, 1.0], [q0, q1], None, "slerp", timing=lambda u: u + 1.0)
+    with pytest.raises(ValueError, match="`timing`"):
+        two_sample_segment(0.0, q0, 1.0, q1, method="slerp", timing=lambda u: u + 1.0)
