@@ -284,7 +284,7 @@ def test_simulate_a_table(built_fmu, tmp_path, fmt):
     header = out.read_text().splitlines()[0].split(",")
     assert header[0] == "time"
     assert set(header[1:]) == {"q[1]", "q[2]", "q[3]", "q[4]", "w[1]", "w[2]", "w[3]",
-                               "ambiguous", "extrapolating", "samples"}
+                               "ambiguous", "extrapolating", "samples", "accepted", "rejected"}
     tab = read_table(out)
     qt, wt = truth(tab.t)
     assert np.max(angle_error(tab.q, qt)) < HERMITE_TOL

@@ -84,7 +84,7 @@ def test_model_description_is_valid_and_complete(fmu):
     assert root.find("TypeDefinitions") is None  # no Enumeration: libcosim/Ecos cannot set one
     svs = {sv.get("name"): sv for sv in root.find("ModelVariables")}
     expected = (["torque[1]", "torque[2]", "torque[3]", "sample.t", "method", "timing", "degree",
-                 "table", "delay", "ambiguous", "extrapolating", "samples"]
+                 "table", "delay", "ambiguous", "extrapolating", "samples", "accepted", "rejected"]
                 + [f"sample.q[{i}]" for i in range(1, 5)] + [f"sample.w[{i}]" for i in range(1, 4)]
                 + [f"J[{i},{j}]" for i in range(1, 4) for j in range(1, 4)]
                 + [f"q0[{i}]" for i in range(1, 5)] + [f"w0[{i}]" for i in range(1, 4)]
@@ -104,7 +104,7 @@ def test_model_description_is_valid_and_complete(fmu):
     outs = [u.get("index") for u in root.find("ModelStructure/Outputs")]
     init = [u.get("index") for u in root.find("ModelStructure/InitialUnknowns")]
     assert sorted(outs) == sorted(index[n] for n in OUT_NAMES + ["ambiguous", "extrapolating",
-                                                                 "samples"])
+                                                                 "samples", "accepted", "rejected"])
     assert init == outs
 
 

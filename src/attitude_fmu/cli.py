@@ -360,7 +360,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="run the FMU under fmpy and write a result CSV",
                        description="Simulate dist/Attitude.fmu with fmpy, fed from a table "
                                    "(the FMU's `table` parameter) or an input CSV, and write "
-                                   "time, q[1..4], w[1..3], ambiguous, extrapolating, samples.")
+                                   "time, q[1..4], w[1..3], ambiguous, extrapolating, samples, accepted, rejected.")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--table", help="CSV or AEM attitude table given to the FMU")
     src.add_argument("--inputs", help="CSV of input signals (time, then FMU input names)")

@@ -28,7 +28,7 @@ __all__ = ["build_fmu", "validate_fmu", "simulate", "write_crosscheck", "sample_
 
 #: Output columns of :func:`simulate` after ``time``.
 OUTPUTS = ([f"q[{i}]" for i in range(1, 5)] + [f"w[{i}]" for i in range(1, 4)]
-           + ["ambiguous", "extrapolating", "samples"])
+           + ["ambiguous", "extrapolating", "samples", "accepted", "rejected"])
 #: Input variable names of the FMU.
 INPUTS = ([f"sample.q[{i}]" for i in range(1, 5)] + [f"sample.w[{i}]" for i in range(1, 4)]
           + ["sample.t"] + [f"torque[{i}]" for i in range(1, 4)])

@@ -5,7 +5,7 @@ and the body rates ``w1..w3`` (rad/s, body axes) against time, marks the
 sample instants, and shades the intervals flagged ``ambiguous`` (and, more
 lightly, ``extrapolating``). It reads any table :func:`attitude_fmu.tables.
 read_table` reads: the CSV written by ``attitude-fmu simulate`` (columns
-``time, q[1..4], w[1..3], ambiguous, extrapolating, samples``), by
+``time, q[1..4], w[1..3], ambiguous, extrapolating, samples, accepted, rejected``), by
 ``attitude-fmu interpolate``, or a CSV / AEM table itself.
 
 Imported lazily by the command line; the library never imports matplotlib.
