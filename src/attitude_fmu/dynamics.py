@@ -62,6 +62,7 @@ __all__ = [
     "rotational_energy",
     "norm_error",
     "DivergenceError",
+    "MAX_STEPS",
 ]
 
 #: Every integrator :func:`propagate` accepts.
@@ -575,8 +576,17 @@ def _segments(t, breaks):
 _RHS_PER_STEP = {"rk4": 4, "rkmk4": 4, "splitting": 0}
 
 
+#: Most fixed steps one :func:`propagate` call takes (about 10 minutes of a
+#: float stepper); a longer run is refused with a ValueError naming `step`.
+MAX_STEPS = 10**8
+
+
 def _propagate_fixed(method, q, w, t, torque, step, J, Jinv, stats):
     w0 = w
+    need = (t[-1] - t[0]) / step
+    if not need <= MAX_STEPS:
+        raise ValueError(f"`t` spans {t[-1] - t[0]:.6g} s: {need:.3g} fixed steps of `step` = {step!r} s, "
+                         f"more than {MAX_STEPS:.0e}; use a larger `step`, dopri5, or a shorter span.")
     grid, out_index = _segments(t, torque.breaks)
     Q = np.empty((t.size, 4))
     W = np.empty((t.size, 3))

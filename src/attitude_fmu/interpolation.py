@@ -52,7 +52,7 @@ import numpy as np
 from . import _scalar as S
 from . import quaternion as Q
 from ._checks import as_array, as_query, as_times, as_vectors
-from .dynamics import DEFAULT_STEP, DivergenceError, fixed_steps, scalar_inertia
+from .dynamics import DEFAULT_STEP, MAX_STEPS, DivergenceError, fixed_steps, scalar_inertia
 
 __all__ = ["METHODS", "TIMINGS", "MEAN_RATE", "MEAN_RATE_AUTO_ANGLE", "AMBIGUOUS_ANGLE", "MAX_ANGLE_PER_STEP",
            "Interpolator", "interpolate", "two_sample_segment", "float_segment"]
@@ -82,6 +82,10 @@ _AXIS_MIN = 1e-4
 #: Beyond it the angle has lost its fractional turns to rounding (and such a
 #: rate is a units bug, not a motion); a ValueError names `w`.
 MAX_ANGLE_PER_STEP = 1e8
+
+#: Shortest accepted sample interval (s): below it a rotation over the
+#: interval overflows ``phi / T`` (the subnormal range).
+MIN_INTERVAL = 1e-300
 
 #: Queries are evaluated in blocks of this many (fits the caches).
 _BLOCK = 8192
@@ -712,6 +716,37 @@ def _timing_pair(timing):
     return f, df
 
 
+def _checked_timing(timing):
+    """(f, f') of a callable timing, after checking f(0) = 0 and f(1) = 1."""
+    f, df = _timing_pair(timing)
+    try:
+        ends = np.asarray(f(np.array([0.0, 1.0])), dtype=float)
+    except Exception as exc:  # noqa: BLE001 - report what the callable did
+        raise ValueError(f"`timing` callable failed on u=[0, 1]: {exc!r}") from None
+    if ends.shape != (2,) or abs(ends[0]) > 1e-12 or abs(ends[1] - 1.0) > 1e-12:
+        raise ValueError(f"`timing` must satisfy f(0) = 0 and f(1) = 1 (and accept arrays); "
+                         f"got f([0, 1]) = {ends.tolist()}.")
+    return f, df
+
+
+def _check_intervals(T, t, name="t"):
+    """Refuse sample intervals so short that a rotation over them overflows the rate."""
+    if T.size and not np.min(T) >= MIN_INTERVAL:
+        i = int(np.argmin(T))
+        raise ValueError(f"`{name}` has an interval of {float(T[i])!r} s "
+                         f"(t = {float(t[i])!r} .. {float(t[i + 1])!r}); "
+                         f"intervals shorter than {MIN_INTERVAL:g} s overflow the rates.")
+
+
+def _check_coast(w0, dt):
+    """Refuse an extrapolation that turns by more than :data:`MAX_ANGLE_PER_STEP`."""
+    turn = float(np.sqrt(np.dot(w0, w0))) * float(np.max(np.abs(dt), initial=0.0))
+    if not turn <= MAX_ANGLE_PER_STEP:
+        raise ValueError(f"`t_query` extrapolates {float(np.max(np.abs(dt))):.6g} s past the samples, "
+                         f"a turn of {turn:.3g} rad at the end rate; more than "
+                         f"{MAX_ANGLE_PER_STEP:g} rad has lost its attitude to rounding.")
+
+
 class Interpolator:
     """Continuous attitude and body rate from time-tagged attitude samples.
 
@@ -818,6 +853,7 @@ class Interpolator:
         q = Q.as_quaternion(q, "q")
         if q.shape != (N, 4):
             raise ValueError(f"Expected `q` to have shape ({N}, 4), got {q.shape}.")
+        _check_intervals(np.diff(t), t)
         if w is not None:
             w = as_vectors(w, "w", (N, 3))
             _check_turns(w, t)
@@ -919,14 +955,7 @@ class Interpolator:
                 F = np.stack([m0 + m1 - 2.0, 3.0 - 2.0 * m0 - m1, m0, np.zeros(K)])
                 tim = ("poly", F)
         elif callable(timing) or isinstance(timing, tuple):
-            f, df = _timing_pair(timing)
-            try:
-                ends = np.asarray(f(np.array([0.0, 1.0])), dtype=float)
-            except Exception as exc:  # noqa: BLE001 - report what the callable did
-                raise ValueError(f"`timing` callable failed on u=[0, 1]: {exc!r}") from None
-            if ends.shape != (2,) or abs(ends[0]) > 1e-12 or abs(ends[1] - 1.0) > 1e-12:
-                raise ValueError(f"`timing` must satisfy f(0) = 0 and f(1) = 1 (and accept arrays); "
-                                 f"got f([0, 1]) = {ends.tolist()}.")
+            f, df = _checked_timing(timing)
             tim = ("call", f, df)
         else:
             raise ValueError(f"Unknown `timing` {timing!r}; valid timings are: "
@@ -1043,6 +1072,7 @@ class Interpolator:
 
     def _extrapolate(self, side, tq):
         t0, q0, w0 = self._ends[side]
+        _check_coast(w0, tq - t0)
         if self.inertia is not None:
             return _dynamics_states(_dynamics_segment(self, t0, q0, w0, -1.0 if side else 1.0), tq)
         return _coast(q0, w0, tq - t0)
@@ -1109,6 +1139,9 @@ class _DynamicsSegment:
         t = float(t)
         hs = self.h * self.direction
         x = (t - self.t0) / hs
+        if not x <= MAX_STEPS:
+            raise ValueError(f"`t_query` {t!r} is {x:.3g} steps of `step` = {self.h!r} s from the "
+                             f"sample at {self.t0!r}, more than {MAX_STEPS:.0e}; use a larger `step`.")
         k = int(math.floor(x)) if x > 0.0 else 0
         if k < self._k:
             self._k, self._q, self._w = 0, self.q0, self.w0
@@ -1251,6 +1284,9 @@ def two_sample_segment(t0, q0, t1, q1, w0=None, w1=None, method="hermite", *,
     t1 = float(t1)
     if not (math.isfinite(t0) and math.isfinite(t1) and t1 > t0):
         raise ValueError(f"`t1` must be later than `t0` (both finite); got t0={t0!r}, t1={t1!r}.")
+    if not t1 - t0 >= MIN_INTERVAL:
+        raise ValueError(f"`t1` - `t0` = {t1 - t0!r} s; intervals shorter than {MIN_INTERVAL:g} s "
+                         "overflow the rates.")
     qa = _unit_s(q0, "q0")
     qb = _unit_s(q1, "q1")
     rates = w0 is not None and w1 is not None
@@ -1343,7 +1379,7 @@ def two_sample_segment(t0, q0, t1, q1, w0=None, w1=None, method="hermite", *,
                     m0 = mm = 1.0
                 tim = ("poly", (m0 + mm - 2.0, 3.0 - 2.0 * m0 - mm, m0, 0.0))
         else:
-            f, df = _timing_pair(timing)
+            f, df = _checked_timing(timing)
             tim = ("call", f, df)
         end = S.qmul(S.qexp((-0.5 * phi[0], -0.5 * phi[1], -0.5 * phi[2])), S.qmul(S.qconj(qa), qb))
         if max(abs(end[k] - one[k]) for k in range(4)) > 1e-13:
