@@ -512,3 +512,10 @@ def test_two_sample_segment_checks_timing_regression():
         Interpolator([0.0, 1.0], [q0, q1], None, "slerp", timing=lambda u: u + 1.0)
     with pytest.raises(ValueError, match="`timing`"):
         two_sample_segment(0.0, q0, 1.0, q1, method="slerp", timing=lambda u: u + 1.0)
+
+
+def test_propagate_step_count_cap_regression():
+    """Found by hand: 1e302 fixed steps looped for ever; a span needing more
+    than 1e8 fixed steps is now refused with a ValueError naming `step`."""
+    with pytest.raises(ValueError, match="`step`"):
+        propagate([0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.1], [0.0, 1e300], inertia=[1.0, 2.0, 2.5])
