@@ -45,8 +45,12 @@ _FIXED = Fmi2Variability.fixed
 _UNITS = {"s": (0, 0, 1, 0), "rad/s": (0, 0, -1, 1), "N.m": (1, 2, -2, 0),
           "kg.m2": (1, 2, 0, 0)}
 
-_METHODS = "linear, slerp, hermite, polynomial, squad, propagate"
-_TIMINGS = "linear, smoothstep, smootherstep, rates"
+from attitude_fmu.stream import METHODS as _METHOD_NAMES, TIMINGS as _TIMING_NAMES
+
+# the library's registries (attitude_fmu.interpolation.METHODS, TIMINGS), for the
+# parameter descriptions
+_METHODS = ", ".join(_METHOD_NAMES)
+_TIMINGS = ", ".join(_TIMING_NAMES)
 
 # Input slots in self._u
 _SQ, _SW, _ST, _TQ = 0, 4, 7, 8

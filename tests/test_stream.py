@@ -298,3 +298,81 @@ def test_a_position_only_table_takes_lagrange_polynomials_and_refuses_hermite():
     state = pickle.loads(pickle.dumps(s.get_state()))
     s.set_state(state)
     assert s.output(t[-1] + 0.06)[0] == s.output(t[-1] + 0.06)[0]
+
+
+# ---------------------------------------------------------------- float segments
+FLOAT_PATH = 1e-14  # dimensionless / rad/s: float builders vs numpy batch, a few ulps of
+#                     |q| = 1 and of rates up to ~4 rad/s (each path rounds differently)
+CASES = [("linear", {}), ("hermite", {}), ("polynomial", {}), ("squad", {})] + \
+    [("slerp", {"timing": tm}) for tm in ("linear", "smoothstep", "smootherstep", "rates")]
+
+
+@pytest.mark.parametrize("method,opts", CASES)
+def test_streamed_segments_equal_the_batch_interpolator_on_the_held_samples(method, opts):
+    # the stream builds its intervals with the float-only builders; the numpy batch
+    # Interpolator on the same held samples (the same window) is the independent path
+    from attitude_fmu.interpolation import Interpolator
+    rng = np.random.default_rng(7)
+    t = np.cumsum(rng.uniform(0.05, 0.3, 12))
+    q, w = spin_coning(t)
+    q = q * rng.choice((-1.0, 1.0), size=(12, 1))   # sample signs as a producer may send
+    s = SampleStream(method, **opts)
+    worst = 0.0
+    for k in range(len(t)):
+        s.add(t[k], q[k], w[k], now=t[max(0, k - 1)])
+        if k == 0:
+            continue
+        buf = s._buf
+        rated = method in ("hermite", "polynomial") or opts.get("timing") == "rates"
+        kw = dict(opts)
+        if method == "polynomial":
+            kw["degree"] = 3
+        itp = Interpolator(np.array([r[0] for r in buf]), np.array([r[1] for r in buf]),
+                           np.array([r[2] for r in buf]) if rated else None, method=method, **kw)
+        tq = np.linspace(buf[-2][0], buf[-1][0], 9)[1:]
+        qb, wb = itp(tq)
+        for j, tt in enumerate(tq):
+            qs, ws, extrap, amb = s.output(tt)
+            assert not extrap
+            assert amb == bool(itp.ambiguous[-1])
+            sign = 1.0 if np.dot(qs, qb[j]) >= 0.0 else -1.0   # q and -q: one attitude
+            worst = max(worst, np.max(np.abs(sign * np.array(qs) - qb[j])),
+                        np.max(np.abs(np.array(ws) - wb[j])))
+    assert worst <= FLOAT_PATH
+
+
+def test_a_refused_sample_leaves_no_segment_behind():
+    # segments are cached under the samples they depend on: after a refused sample
+    # (rate above MAX_RATE), a sample with the same time tag must give its own interval
+    s = SampleStream("hermite")
+    s.add(0.0, (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0))
+    s.add(0.1, (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="faster than"):
+        s.add(0.2, (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 2e6))
+    half = 0.5 * 0.1 * 1.0          # rad: 1 rad/s about z over 0.1 s, half angle
+    s.add(0.2, (0.0, 0.0, math.sin(half), math.cos(half)), (0.0, 0.0, 1.0))
+    q, w, extrap, _ = s.output(0.2)
+    assert not extrap
+    assert_allclose(q, (0.0, 0.0, math.sin(half), math.cos(half)), atol=EXACT)
+    assert_allclose(w, (0.0, 0.0, 1.0), atol=EXACT)
+
+
+def test_squad_float_segment_written_out_equals_its_reference_twin():
+    # _SquadSegment's call writes out the products of _squad_eval_s (same operations);
+    # small-angle branches (n < 1e-4, s < 1e-3, an < 1e-4) included
+    from attitude_fmu import interpolation as I
+    rng = np.random.default_rng(3)
+    for trial in range(60):
+        t = np.cumsum(rng.uniform(0.05, 0.3, 4))
+        q = rng.normal(size=(4, 4))
+        if trial % 3 == 1:
+            q = np.tile(q[0], (4, 1)) + 1e-7 * rng.normal(size=(4, 4))
+        if trial % 3 == 2:
+            q = spin_coning(t)[0]
+        q /= np.linalg.norm(q, axis=1)[:, None]
+        i = int(rng.integers(0, 3))
+        seg = I.float_segment(list(t), [tuple(x) for x in q], i, None, "squad")
+        for tt in np.linspace(t[i], t[i + 1], 5):
+            u = (float(tt) - seg.t0) / seg.T
+            ref = I._squad_eval_s(seg.A, seg.phi, seg.a, seg.psi, seg.hp, seg.hs, u, seg.T)
+            assert seg(tt) == ref    # the same floating-point operations: bit-identical

@@ -639,8 +639,103 @@ class _SquadSegment:
         self.ambiguous = False
 
     def __call__(self, t):
-        u = (float(t) - self.t0) / self.T
-        return _squad_eval_s(self.A, self.phi, self.a, self.psi, self.hp, self.hs, u, self.T)
+        # :func:`_squad_eval_s` with its quaternion products and exponentials written
+        # out (the same floating-point operations in the same order, less the terms
+        # multiplied by the zero scalar parts of hp, hs and [phi, 0]: ~2x faster)
+        T = self.T
+        u = (float(t) - self.t0) / T
+        h2 = 0.5 * u
+        sqrt, sin, cos = math.sqrt, math.sin, math.cos
+        # S1 = A (x) exp(u phi / 2)
+        p0, p1, p2 = self.phi
+        x, y, z = h2 * p0, h2 * p1, h2 * p2
+        n = sqrt(x * x + y * y + z * z)
+        if n < 1e-4:
+            n2 = n * n
+            sc = 1.0 - n2 / 6.0 + n2 * n2 / 120.0
+        else:
+            sc = sin(n) / n
+        ex, ey, ez, ew = x * sc, y * sc, z * sc, cos(n)
+        px, py, pz, pw = self.A
+        ax = pw * ex + px * ew + py * ez - pz * ey
+        ay = pw * ey - px * ez + py * ew + pz * ex
+        az = pw * ez + px * ey - py * ex + pz * ew
+        aw = pw * ew - px * ex - py * ey - pz * ez
+        # S2 = a (x) exp(u psi / 2)
+        s0, s1, s2 = self.psi
+        x, y, z = h2 * s0, h2 * s1, h2 * s2
+        n = sqrt(x * x + y * y + z * z)
+        if n < 1e-4:
+            n2 = n * n
+            sc = 1.0 - n2 / 6.0 + n2 * n2 / 120.0
+        else:
+            sc = sin(n) / n
+        ex, ey, ez, ew = x * sc, y * sc, z * sc, cos(n)
+        px, py, pz, pw = self.a
+        bx = pw * ex + px * ew + py * ez - pz * ey
+        by = pw * ey - px * ez + py * ew + pz * ex
+        bz = pw * ez + px * ey - py * ex + pz * ew
+        bw = pw * ew - px * ex - py * ey - pz * ez
+        # D = S1* (x) S2
+        px, py, pz, pw = -ax, -ay, -az, aw
+        vx = pw * bx + px * bw + py * bz - pz * by
+        vy = pw * by - px * bz + py * bw + pz * bx
+        vz = pw * bz + px * by - py * bx + pz * bw
+        c = pw * bw - px * bx - py * by - pz * bz
+        # Dd = D (x) hs - hp (x) D
+        hx, hy, hz, _ = self.hp
+        kx, ky, kz, _ = self.hs
+        m1x = hx * c + hy * vz - hz * vy
+        m1y = -hx * vz + hy * c + hz * vx
+        m1z = hx * vy - hy * vx + hz * c
+        m1w = -hx * vx - hy * vy - hz * vz
+        d0 = (vx * 0.0 + c * kx + vy * kz - vz * ky) - m1x
+        d1 = (vy * 0.0 + c * ky - vx * kz + vz * kx) - m1y
+        d2 = (vz * 0.0 + c * kz + vx * ky - vy * kx) - m1z
+        d3 = (c * 0.0 - vx * kx - vy * ky - vz * kz) - m1w
+        s = sqrt(vx * vx + vy * vy + vz * vz)
+        b = math.atan2(s, c)
+        if s < 1e-3:
+            g = 1.0 + s * s / 6.0 + 3.0 * s ** 4 / 40.0
+            H = -2.0 / 3.0 - s * s / 5.0
+        else:
+            g = b / s
+            H = (c * s - b) / (s * s * s)
+        k1 = (vx * d0 + vy * d1 + vz * d2) * H - d3
+        L0, L1, L2 = g * vx, g * vy, g * vz
+        h = 2.0 * u * (1.0 - u)
+        hd = 2.0 - 4.0 * u
+        x0, x1, x2 = h * L0, h * L1, h * L2
+        y0 = hd * L0 + h * (g * d0 + vx * k1)
+        y1 = hd * L1 + h * (g * d1 + vy * k1)
+        y2 = hd * L2 + h * (g * d2 + vz * k1)
+        an = sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        a2 = an * an
+        sinc = 1.0 - a2 / 6.0 + a2 * a2 / 120.0 if an < 1e-4 else sin(an) / an
+        ca = cos(an)
+        K = -1.0 / 3.0 + a2 / 30.0 if an < 1e-3 else (ca - sinc) / (an * an)
+        xx = x0 * y0 + x1 * y1 + x2 * y2
+        Ex, Ey, Ez, Ew = x0 * sinc, x1 * sinc, x2 * sinc, ca
+        xk = xx * K
+        Fx, Fy, Fz, Fw = y0 * sinc + x0 * xk, y1 * sinc + x1 * xk, y2 * sinc + x2 * xk, -sinc * xx
+        # q = S1 (x) E
+        q = (aw * Ex + ax * Ew + ay * Ez - az * Ey,
+             aw * Ey - ax * Ez + ay * Ew + az * Ex,
+             aw * Ez + ax * Ey - ay * Ex + az * Ew,
+             aw * Ew - ax * Ex - ay * Ey - az * Ez)
+        # w = (E* (x) [phi, 0] (x) E + 2 E* (x) Ed) / T  (vector parts)
+        gx = p0 * Ew + p1 * Ez - p2 * Ey
+        gy = -p0 * Ez + p1 * Ew + p2 * Ex
+        gz = p0 * Ey - p1 * Ex + p2 * Ew
+        gw = -p0 * Ex - p1 * Ey - p2 * Ez
+        cx, cy, cz = -Ex, -Ey, -Ez
+        r1x = Ew * gx + cx * gw + cy * gz - cz * gy
+        r1y = Ew * gy - cx * gz + cy * gw + cz * gx
+        r1z = Ew * gz + cx * gy - cy * gx + cz * gw
+        r2x = Ew * Fx + cx * Fw + cy * Fz - cz * Fy
+        r2y = Ew * Fy - cx * Fz + cy * Fw + cz * Fx
+        r2z = Ew * Fz + cx * Fy - cy * Fx + cz * Fw
+        return q, ((r1x + 2.0 * r2x) / T, (r1y + 2.0 * r2y) / T, (r1z + 2.0 * r2z) / T)
 
 
 # --------------------------------------------------------------------------

@@ -6,10 +6,13 @@ co-simulation master streams them through ``sample.t``, ``sample.q``,
 attitude and body rate at communication time ``t``?" with the output of
 ``t - delay``:
 
-- between two held samples: the chosen interpolation method (one
-  :class:`attitude_fmu.interpolation.Interpolator` built on the few samples
-  the method's window needs, once per arriving sample; its ``segment(i)``
-  evaluator is then called with plain floats every step);
+- between two held samples: the chosen interpolation method, one plain-float
+  segment per interval (:func:`attitude_fmu.interpolation.two_sample_segment`,
+  or :func:`~attitude_fmu.interpolation.float_segment` on the four samples
+  around the interval for squad), built when the interval is first needed
+  (6-40 us) and then called with plain floats every step; ``polynomial`` of
+  degree 5 or more builds an :class:`~attitude_fmu.interpolation.Interpolator`
+  on the buffer, once per arriving sample (0.1-0.6 ms);
 - past the newest sample: propagated from that sample with its rate (the exact
   rate of the last segment's end when there is one), through the rigid-body
   dynamics when the inertia is anisotropic or a torque is applied, in closed
@@ -39,7 +42,8 @@ would need more than :data:`MAX_SUBSTEPS` integration substeps; the buffer and
 the plant state are then as they were.
 
 Everything per step works on Python floats (numpy costs ~100 us per call on
-4-element arrays); numpy runs once per arriving sample.
+4-element arrays); numpy runs only for tables and for polynomial of degree 5
+or more, once per arriving sample.
 """
 
 from __future__ import annotations
@@ -48,13 +52,16 @@ import math
 from bisect import bisect_left
 
 from . import _scalar as S
+from . import interpolation as _interp
 
 __all__ = ["SampleStream", "METHODS", "TIMINGS", "TIME_TOLERANCE", "window_size"]
 
-#: Method names the stream accepts (the FMU's ``method`` parameter).
-METHODS = ("linear", "slerp", "hermite", "polynomial", "squad", "propagate")
-#: Time-function names for slerp (the FMU's ``timing`` parameter).
-TIMINGS = ("linear", "smoothstep", "smootherstep", "rates")
+#: Method names the stream accepts (the FMU's ``method`` parameter): the names
+#: of the :data:`attitude_fmu.interpolation.METHODS` registry.
+METHODS = tuple(_interp.METHODS)
+#: Time-function names for slerp (the FMU's ``timing`` parameter):
+#: :data:`attitude_fmu.interpolation.TIMINGS`.
+TIMINGS = tuple(_interp.TIMINGS)
 #: Relative tolerance (dimensionless) under which two time tags are the same sample.
 TIME_TOLERANCE = 1e-12
 #: Longest rigid-body integration substep (s) used past the newest sample.
@@ -277,7 +284,7 @@ class SampleStream:
 
     def _make_interpolator(self, rows, has_w=True):
         import numpy as np
-        from .interpolation import Interpolator
+        Interpolator = _interp.Interpolator
         t = np.array([r[0] for r in rows])
         q = np.array([r[1] for r in rows])
         rated = has_w and self._uses_rates() and all(r[2] is not None for r in rows)
@@ -299,6 +306,7 @@ class SampleStream:
     # ------------------------------------------------------------------ state
     def reset(self):
         """Forget every streamed sample and restart the plant at ``q0``, ``w0``."""
+        self._itp_cache_from = None
         rows = self._tail_rows[-self.window:] if self._table_t else []
         self._buf = list(rows)
         self._streamed = 0
@@ -312,12 +320,26 @@ class SampleStream:
         self._rebuild()
 
     def _rebuild(self):
-        """Numpy work for the current buffer: interpolator and segment caches."""
-        self._itp = None
+        """Work for the current buffer: its interval segments and the segment caches."""
         self._buf_t = [r[0] for r in self._buf]
+        self._itp = None
         if len(self._buf) >= 2 and self.method != "propagate":
-            self._itp = self._make_interpolator(self._buf, True)
+            if self._float_window():
+                self._itp = _BufferSegments(self, self._buf, self._itp_prev_cache())
+            else:  # polynomial beyond 2 samples (or a table tail without rates): numpy
+                self._itp = self._make_interpolator(self._buf, True)
         self._rebuild_caches()
+
+    def _float_window(self):
+        """Whether the buffer's segments are built on floats (:class:`_BufferSegments`)."""
+        if self.method == "polynomial":
+            # degree 3 on 2 samples with rates is the hermite cubic (the same fit)
+            return self.window == 2 and all(r[2] is not None for r in self._buf)
+        return True
+
+    def _itp_prev_cache(self):
+        prev = getattr(self, "_itp_cache_from", None)
+        return prev._cache if isinstance(prev, _BufferSegments) else None
 
     def _rebuild_caches(self):
         self._seg = None
@@ -434,6 +456,7 @@ class SampleStream:
         wt = tuple(float(v) for v in w)
         # nothing held changes until the new buffer is known to interpolate finitely
         kept = (self._buf, self._buf_t, self._itp, self._streamed, self._newest_t)
+        self._itp_cache_from = self._itp  # segments of intervals the new buffer still holds
         self._buf = self._buf + [(t, qn, wt)]
         self._streamed += 1
         self._newest_t = t
@@ -443,10 +466,12 @@ class SampleStream:
             self._check_newest_interval()
         except (ValueError, ArithmeticError) as exc:
             self._buf, self._buf_t, self._itp, self._streamed, self._newest_t = kept
+            self._itp_cache_from = None
             self._rebuild_caches()
             raise ValueError(f"sample at t = {t!r} (sample.q = {[x, y, z, s]}, sample.w = "
                              f"{list(wt)}) refused: the interpolation to it is not finite "
                              f"({exc}).") from None
+        self._itp_cache_from = None
         return "new", warning
 
     def _check_newest_interval(self):
@@ -558,7 +583,7 @@ class SampleStream:
     def _select(self, itp, times, i):
         """Make interval ``i`` of ``itp`` (sample times ``times``) the current segment."""
         self._seg = itp.segment(i)
-        self._seg_amb = bool(itp.ambiguous[i])
+        self._seg_amb = bool(self._seg.ambiguous)
         self._lo, self._hi = times[i], times[i + 1]
 
     def _anchor(self, tau):
@@ -638,3 +663,56 @@ class SampleStream:
         q = S.qnormalize(q)
         self._plant, self._plant_anchor, self._coasted = (tau, q, w), plant_anchor, tau
         return q, w
+
+
+class _BufferSegments:
+    """Interval segments of the stream's buffer, built on floats when first asked for.
+
+    Stands in for the buffer's :class:`~attitude_fmu.interpolation.Interpolator`
+    (``segment(i)``, with the pi/T flag as ``seg.ambiguous``): interval ``i``
+    is :func:`~attitude_fmu.interpolation.two_sample_segment` on samples ``i``,
+    ``i+1`` (linear, slerp, hermite; polynomial of degree 3 on 2 samples is
+    the hermite cubic), or :func:`~attitude_fmu.interpolation.float_segment`
+    on samples ``i-1 .. i+2`` (squad), the same curves as the Interpolator's
+    to a few ulps, up to the overall sign (``q`` or ``-q``, which
+    :meth:`SampleStream.output` makes continuous). Tens of us per interval
+    instead of the Interpolator's 0.1-0.6 ms per arriving sample.
+
+    Segments are cached under the samples they depend on (values, not
+    positions), so an interval built before a sample arrived is reused
+    after it whenever its samples are unchanged.
+    """
+
+    __slots__ = ("_rows", "_method", "_opts", "_rates", "_cache", "_prev")
+
+    def __init__(self, stream, rows, prev_cache=None):
+        self._rows = rows
+        m = stream.method
+        self._method = "hermite" if m == "polynomial" else m
+        self._opts = {"timing": stream.timing} if m == "slerp" else {}
+        self._rates = stream._uses_rates()
+        self._cache = {}
+        self._prev = prev_cache
+
+    def segment(self, i):
+        rows = self._rows
+        if self._method == "squad":
+            lo, hi = max(0, i - 1), min(len(rows) - 1, i + 2)
+        else:
+            lo, hi = i, i + 1
+        key = (i - lo, tuple(rows[lo:hi + 1]))
+        seg = self._cache.get(key)
+        if seg is None:
+            seg = None if self._prev is None else self._prev.get(key)
+            if seg is None:
+                seg = self._build(rows[lo:hi + 1], i - lo)
+            self._cache[key] = seg
+        return seg
+
+    def _build(self, rows, i):
+        if self._method == "squad":
+            return _interp.float_segment([r[0] for r in rows], [r[1] for r in rows], i, None, "squad")
+        (ta, qa, wa), (tb, qb, wb) = rows
+        if not self._rates:
+            wa = wb = None
+        return _interp.two_sample_segment(ta, qa, tb, qb, wa, wb, self._method, **self._opts)
