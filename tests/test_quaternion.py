@@ -113,3 +113,8 @@ def test_as_quaternion_normalizes_small_errors():
     q = Q.as_quaternion([0, 0, 0, 1.0005])
     assert_allclose(q, [0, 0, 0, 1.0], atol=0)
     assert Q.identity(3).shape == (3, 4) and Q.identity().tolist() == [0, 0, 0, 1]
+
+
+def test_complex_input_is_refused_not_truncated():
+    with pytest.raises(ValueError, match="`q_samples` to be real numbers"):
+        Q.as_quaternion(np.array([0, 0, 0, 1 + 1e-3j]), "q_samples")

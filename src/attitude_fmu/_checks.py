@@ -10,13 +10,15 @@ from __future__ import annotations
 import numpy as np
 
 
-def as_array(x, name: str) -> np.ndarray:
-    """float64 array of finite numbers."""
+def as_array(x, name: str, *, finite: bool = True) -> np.ndarray:
+    """float64 array of real numbers (finite unless ``finite=False``)."""
+    if np.iscomplexobj(x):
+        raise ValueError(f"Expected `{name}` to be real numbers, got complex values.")
     try:
         a = np.array(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"Expected `{name}` to be an array of numbers: {exc}") from None
-    if not np.all(np.isfinite(a)):
+    if finite and not np.all(np.isfinite(a)):
         bad = np.argwhere(~np.isfinite(np.atleast_1d(a)))[0]
         raise ValueError(f"`{name}` contains NaN or inf (first at index {tuple(int(i) for i in bad)}).")
     return a

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._checks import as_array
+
 __all__ = [
     "NORM_TOLERANCE",
     "as_quaternion",
@@ -76,10 +78,7 @@ def as_quaternion(q, name: str = "q", *, normalize: bool = True,
         Wrong shape, NaN or inf, a zero quaternion, or a norm farther than
         ``tolerance`` from 1.
     """
-    try:
-        a = np.array(q, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"Expected `{name}` to be an array of numbers: {exc}") from None
+    a = as_array(q, name, finite=False)
     if a.ndim == 0 or a.shape[-1] != 4:
         raise ValueError(f"Expected `{name}` to have shape (..., 4), got {a.shape}.")
     if not np.all(np.isfinite(a)):
