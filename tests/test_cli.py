@@ -4,11 +4,9 @@ Every subcommand runs as ``python -m attitude_fmu ...`` in a fresh process
 (the FMU is loaded in its own process, see FMI-NOTES). Results are checked
 against the analytic motion of ``test_tables`` (scipy-built truth), never
 against the code itself. ``build``/``validate``/``simulate``/``crosscheck``
-need ``fmu/Attitude.py`` and ``attitude_fmu.fmu_tools``; they are skipped,
-saying so, only when those are absent.
+build the FMU from ``fmu/Attitude.py`` first.
 """
 
-import importlib.util
 import subprocess
 import sys
 import zipfile
@@ -25,11 +23,6 @@ from test_tables import (HERMITE_TOL, OFFSET_90, T, aem, angle_error, data_rows,
 
 ROOT = Path(__file__).resolve().parents[1]
 SUBCOMMANDS = ["build", "validate", "interpolate", "simulate", "plot", "crosscheck"]
-HAVE_FMU_TOOLS = importlib.util.find_spec("attitude_fmu.fmu_tools") is not None
-HAVE_FMU_SOURCE = (ROOT / "fmu" / "Attitude.py").is_file()
-needs_fmu = pytest.mark.skipif(
-    not (HAVE_FMU_TOOLS and HAVE_FMU_SOURCE),
-    reason="needs fmu/Attitude.py and attitude_fmu.fmu_tools (the FMU layer) to build the FMU")
 #: Pixel standard deviation of a blank (single-colour) image is 0; a plot with
 #: curves, text and shading is far above this (measured ~0.1 on a 0..1 scale).
 MIN_PIXEL_STD = 0.02
@@ -236,8 +229,6 @@ def test_plot_of_a_table_marks_its_samples(tmp_path):
 
 @pytest.fixture(scope="module")
 def built_fmu(tmp_path_factory):
-    if not (HAVE_FMU_TOOLS and HAVE_FMU_SOURCE):
-        pytest.skip("needs fmu/Attitude.py and attitude_fmu.fmu_tools to build the FMU")
     dest = tmp_path_factory.mktemp("dist")
     proc = run("build", "--dest", dest, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
@@ -246,14 +237,12 @@ def built_fmu(tmp_path_factory):
     return fmu
 
 
-@needs_fmu
 def test_build(built_fmu):
     assert built_fmu.is_file()
     with zipfile.ZipFile(built_fmu) as z:
         assert "modelDescription.xml" in z.namelist()
 
 
-@needs_fmu
 def test_validate(built_fmu):
     proc = run("validate", built_fmu)
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -261,7 +250,6 @@ def test_validate(built_fmu):
     assert "outputs" in proc.stdout and "q[1]" in proc.stdout
 
 
-@needs_fmu
 def test_validate_a_file_that_is_not_an_fmu(tmp_path):
     bogus = tmp_path / "bogus.fmu"
     bogus.write_text("not a zip")
@@ -270,7 +258,6 @@ def test_validate_a_file_that_is_not_an_fmu(tmp_path):
     assert "Traceback" not in proc.stderr + proc.stdout
 
 
-@needs_fmu
 @pytest.mark.parametrize("fmt", ["aem", "csv"])
 def test_simulate_a_table(built_fmu, tmp_path, fmt):
     src = write_motion_aem(tmp_path / "m.aem")
@@ -294,7 +281,6 @@ def test_simulate_a_table(built_fmu, tmp_path, fmt):
     assert run("plot", out, "-o", tmp_path / "res.png").returncode == 0
 
 
-@needs_fmu
 def test_simulate_streamed_inputs(built_fmu, tmp_path):
     from attitude_fmu.cli import write_result_csv
     from attitude_fmu.fmu_tools import sample_inputs
@@ -310,7 +296,6 @@ def test_simulate_streamed_inputs(built_fmu, tmp_path):
     assert np.max(angle_error(tab.q, truth(tab.t)[0])) < HERMITE_TOL
 
 
-@needs_fmu
 def test_simulate_a_malformed_table_is_one_line(built_fmu, tmp_path):
     src = write_motion_aem(tmp_path / "m.aem")
     text = src.read_text().replace("= QUATERNION/ANGVEL", "= QUATERNION/WHATEVER")
@@ -321,7 +306,6 @@ def test_simulate_a_malformed_table_is_one_line(built_fmu, tmp_path):
     assert_one_line_error(proc, f"line {line}", "ATTITUDE_TYPE")
 
 
-@needs_fmu
 def test_simulate_hermite_on_a_position_only_table_is_refused(built_fmu, tmp_path):
     src = write_motion_aem(tmp_path / "m.aem", rates=False)
     proc = run("simulate", "--fmu", built_fmu, "--table", src, "--method", "hermite",
@@ -329,7 +313,6 @@ def test_simulate_hermite_on_a_position_only_table_is_refused(built_fmu, tmp_pat
     assert_one_line_error(proc, "needs body rates")
 
 
-@needs_fmu
 def test_simulate_reports_a_refused_step(built_fmu, tmp_path):
     src = write_motion_aem(tmp_path / "m.aem")
     proc = run("simulate", "--fmu", built_fmu, "--table", src, "--method", "propagate",
@@ -337,7 +320,6 @@ def test_simulate_reports_a_refused_step(built_fmu, tmp_path):
     assert_one_line_error(proc, "refused a step")
 
 
-@needs_fmu
 def test_crosscheck(built_fmu, tmp_path):
     dest = tmp_path / "cc"
     proc = run("crosscheck", "--dest", dest, "--fmu", built_fmu)

@@ -172,8 +172,7 @@ def test_rate_methods_exact_beyond_pi(turns, method, opts):
 
 def test_scipy_takes_the_short_way_beyond_pi():
     """The reference point of the test above: scipy is off by ~pi mid-interval."""
-    Rotation = pytest.importorskip("scipy.spatial.transform").Rotation
-    Slerp = pytest.importorskip("scipy.spatial.transform").Slerp
+    from scipy.spatial.transform import Rotation, Slerp
     w0 = np.array([0.0, 0.0, 1.5 * math.pi])
     t = np.arange(4.0)
     q, _ = spin(t, w0)

@@ -17,9 +17,8 @@ from attitude_fmu import quaternion as Q
 from attitude_fmu.interpolation import Interpolator
 from test_interpolation import coning
 
-sp = pytest.importorskip("spiceypy")
-Rotation = pytest.importorskip("scipy.spatial.transform").Rotation
-Slerp = pytest.importorskip("scipy.spatial.transform").Slerp
+import spiceypy as sp
+from scipy.spatial.transform import Rotation, Slerp
 
 SPICE_EQUAL = 1e-12        # rad and rad/s: same formulas, different rounding
 EPOCH = 100.0              # s = ticks: the samples start here

@@ -277,7 +277,7 @@ def test_v1_b2a_equals_a2b(tmp_path, first):
 
 def test_spice_quaternions_via_v1_b2a_scalar_first(tmp_path):
     """SPICE's m2q of the C-matrix (v_body = C v_ref) written as 1.0 FIRST B2A, as docs/data.md says."""
-    spice = pytest.importorskip("spiceypy")
+    import spiceypy as spice
     q, _ = truth(T)
     c_matrices = np.ascontiguousarray(np.transpose(Rotation.from_quat(q).as_matrix(), (0, 2, 1)))
     qs = np.array([spice.m2q(np.ascontiguousarray(c)) for c in c_matrices])  # scalar first
