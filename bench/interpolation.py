@@ -82,8 +82,8 @@ def main(argv=None):
     anchor = best(lambda: slerp(tq).as_quat(), repeat)
     print(f"{M:,} queries, {t.size:,} samples; anchor scipy Slerp: {anchor * 1e3:.1f} ms "
           f"({M / anchor / 1e6:.2f} M/s)\n")
-    print(f"| method | ms | M queries/s | x scipy Slerp | budget |")
-    print(f"|---|---:|---:|---:|---|")
+    print("| method | ms | M queries/s | x scipy Slerp | budget |")
+    print("|---|---:|---:|---:|---|")
     failed = False
     for method, opts, rates, budgeted in BATCH:
         itp = Interpolator(t, q, w if rates else None, method, **opts)

@@ -25,6 +25,7 @@ PERIOD = 0.1            # s
 ULP_JITTER = 4.4e-16    # s, what fmpy's input interpolation does to a held 2.3
 EXACT = 4e-16           # dimensionless / rad/s, a few ulps
 HERMITE_ACCURACY = 3e-7  # rad, cubic Hermite at 10 Hz on this motion (see test_fmu.py)
+HERMITE_RATE_ACCURACY = 5e-6  # rad/s, its derivative (one order lower; measured 2.3e-6)
 INTERP = [m for m in METHODS if m != "propagate"]
 
 
@@ -127,6 +128,7 @@ def test_lookahead_hermite_matches_truth_and_memory_stays_flat():
     wo = np.array([o[1] for o in out])
     qt, wt = spin_coning(times)
     assert att_angle(qo, qt).max() < HERMITE_ACCURACY
+    assert np.abs(wo - wt).max() < HERMITE_RATE_ACCURACY
     assert not any(o[2] for o in out[1:])
     assert max(o[4] for o in out) <= window_size("hermite") + 1
 
