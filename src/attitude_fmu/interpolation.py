@@ -1565,53 +1565,62 @@ def float_segment(t, q, i, w=None, method="hermite", **options):
     if options:
         raise ValueError(f"method='squad' takes no options; got {sorted(options)}.")
     lo, hi = max(0, i - 1), min(N - 1, i + 2)
-    ts = [float(x) for x in t[lo:hi + 1]]
-    if not all(math.isfinite(x) for x in ts) or any(b <= a for a, b in zip(ts, ts[1:])):
-        raise ValueError(f"`t` must be finite and strictly increasing; got {ts!r}.")
+    tt = [float(x) for x in t[:hi + 1]]
+    for k in range(lo, hi):
+        if not (tt[k + 1] > tt[k] and math.isfinite(tt[k]) and math.isfinite(tt[k + 1])):
+            raise ValueError(f"`t` must be finite and strictly increasing; got {tt[lo:hi + 1]!r}.")
+    Ts = [tt[k + 1] - tt[k] for k in range(hi)]
     # the chain from the first sample of the whole list, as the Interpolator makes it
     qs = [_unit_s(q[0], "q[0]")]
     ws = None if w is None else [tuple(float(v) for v in x) for x in w[:hi + 1]]
     if ws is not None:
-        T_all = [float(t[k + 1]) - float(t[k]) for k in range(hi)]
         for k in range(hi):
-            turn = max(math.sqrt(sum(v * v for v in ws[k])), math.sqrt(sum(v * v for v in ws[k + 1]))) * T_all[k]
+            turn = max(math.sqrt(sum(v * v for v in ws[k])), math.sqrt(sum(v * v for v in ws[k + 1]))) * Ts[k]
             if not turn <= MAX_ANGLE_PER_STEP:
                 raise ValueError(f"`w` turns by |w| T = {turn:.3g} rad over interval {k}; more than "
                                  f"{MAX_ANGLE_PER_STEP:g} rad is not a usable rate (wrong units?).")
     phis = []
     amb = False
+    qmul = S.qmul
     for k in range(hi):
         qb = _unit_s(q[k + 1], f"q[{k + 1}]")
-        T = float(t[k + 1]) - float(t[k])
-        phi, flip = _branch_s(qs[k], qb, T, None if ws is None else ws[k], None if ws is None else ws[k + 1])
+        qa = qs[k]
+        if ws is None:              # _branch_s without rates, written out
+            d = qmul((-qa[0], -qa[1], -qa[2], qa[3]), qb)
+            flip = d[3] < 0.0
+            lx, ly, lz = S.qlog((-d[0], -d[1], -d[2], -d[3]) if flip else d)
+            phi = (2.0 * lx, 2.0 * ly, 2.0 * lz)
+        else:
+            phi, flip = _branch_s(qa, qb, Ts[k], ws[k], ws[k + 1])
         if k == i:
-            d = S.qmul(S.qconj(qs[k]), qb)
+            d = qmul((-qa[0], -qa[1], -qa[2], qa[3]), qb)
             sd = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
             amb = 2.0 * math.atan2(sd, abs(d[3])) > AMBIGUOUS_ANGLE
             if ws is not None:
                 amb = amb or max(math.sqrt(sum(v * v for v in ws[k])),
-                                 math.sqrt(sum(v * v for v in ws[k + 1]))) * T > math.pi
+                                 math.sqrt(sum(v * v for v in ws[k + 1]))) * Ts[k] > math.pi
         qs.append((-qb[0], -qb[1], -qb[2], -qb[3]) if flip else qb)
         phis.append(phi)
-    tt = [float(x) for x in t[:hi + 1]]
-    Ts = [tt[k + 1] - tt[k] for k in range(hi)]
-    vel = [(p[0] / T, p[1] / T, p[2] / T) for p, T in zip(phis, Ts)]
 
     def omega(j):                       # twin of _Squad's Om at sample j
-        if j == 0:
-            return vel[0]
-        if j == N - 1:
-            return vel[N - 2]
+        if j == 0 or j == N - 1:
+            p, T = phis[0 if j == 0 else N - 2], Ts[0 if j == 0 else N - 2]
+            return (p[0] / T, p[1] / T, p[2] / T)
         Ta, Tb = Ts[j - 1], Ts[j]
-        return tuple((Tb * vel[j - 1][k] + Ta * vel[j][k]) / (Ta + Tb) for k in range(3))
+        pa, pb = phis[j - 1], phis[j]
+        va = (pa[0] / Ta, pa[1] / Ta, pa[2] / Ta)
+        vb = (pb[0] / Tb, pb[1] / Tb, pb[2] / Tb)
+        Tab = Ta + Tb
+        return ((Tb * va[0] + Ta * vb[0]) / Tab, (Tb * va[1] + Ta * vb[1]) / Tab,
+                (Tb * va[2] + Ta * vb[2]) / Tab)
     T = Ts[i]
     phi = phis[i]
     Oa, Ob = omega(i), omega(i + 1)
-    L0 = tuple(0.25 * (T * Oa[k] - phi[k]) for k in range(3))
-    L1 = tuple(0.25 * (phi[k] - T * Ob[k]) for k in range(3))
-    a = S.qmul(qs[i], S.qexp(L0))
-    b = S.qmul(qs[i + 1], S.qexp(L1))
-    psi, _ = _nearest_branch_s(S.qmul(S.qconj(a), b), phi, 1.0)
+    L0 = (0.25 * (T * Oa[0] - phi[0]), 0.25 * (T * Oa[1] - phi[1]), 0.25 * (T * Oa[2] - phi[2]))
+    L1 = (0.25 * (phi[0] - T * Ob[0]), 0.25 * (phi[1] - T * Ob[1]), 0.25 * (phi[2] - T * Ob[2]))
+    a = qmul(qs[i], S.qexp(L0))
+    b = qmul(qs[i + 1], S.qexp(L1))
+    psi, _ = _nearest_branch_s(qmul((-a[0], -a[1], -a[2], a[3]), b), phi, 1.0)
     seg = _SquadSegment(tt[i], T, qs[i], phi, a, psi)
     seg.ambiguous = bool(amb)
     return seg

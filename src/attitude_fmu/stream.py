@@ -420,12 +420,14 @@ class SampleStream:
         t = float(t)
         if not math.isfinite(t):
             raise ValueError(f"sample.t = {t!r} is not finite; sample refused.")
-        for i, x in enumerate(q):
-            if not math.isfinite(x):
-                raise ValueError(f"sample.q[{i + 1}] = {x!r} is not finite; sample at t = {t!r} refused.")
-        for i, x in enumerate(w):
-            if not math.isfinite(x):
-                raise ValueError(f"sample.w[{i + 1}] = {x!r} is not finite; sample at t = {t!r} refused.")
+        v = sum(q) + sum(w)
+        if v - v != 0.0:  # NaN or inf somewhere (or a finite sum that overflowed): find it
+            for i, x in enumerate(q):
+                if not math.isfinite(x):
+                    raise ValueError(f"sample.q[{i + 1}] = {x!r} is not finite; sample at t = {t!r} refused.")
+            for i, x in enumerate(w):
+                if not math.isfinite(x):
+                    raise ValueError(f"sample.w[{i + 1}] = {x!r} is not finite; sample at t = {t!r} refused.")
         if not self.is_new(t):
             if t < self._newest_t - TIME_TOLERANCE * max(1.0, abs(t)):
                 return "old", (f"sample.t = {t!r} is older than the newest sample held "
@@ -480,11 +482,13 @@ class SampleStream:
             return
         seg = self._itp.segment(len(self._buf) - 2)
         t0, t1 = self._buf_t[-2], self._buf_t[-1]
+        d = t1 - t0
         for f in (0.0, 0.25, 0.5, 0.75, 1.0):
-            q, w = seg(t0 + f * (t1 - t0))
-            v = sum(q) + sum(w)
+            tf = t0 + f * d
+            q, w = seg(tf)
+            v = q[0] + q[1] + q[2] + q[3] + w[0] + w[1] + w[2]
             if v - v != 0.0:
-                raise ValueError(f"q = {list(q)}, w = {list(w)} at t = {t0 + f * (t1 - t0)!r}")
+                raise ValueError(f"q = {list(q)}, w = {list(w)} at t = {tf!r}")
 
     def _prune(self, now):
         """Drop samples older than the window around the interval of ``now``."""
