@@ -1332,10 +1332,13 @@ def _nearest_branch_s(d, pred, sign):
     return phi, flip
 
 
-def _unit_s(q, name):
-    x, y, z, w = (float(v) for v in q)
+def _unit_s(q, name, index=None):
+    """``q / |q|`` as 4 floats; ValueError naming ``name`` (``name[index]``) unless unit."""
+    x, y, z, w = map(float, q)
     n = math.sqrt(x * x + y * y + z * z + w * w)
     if not math.isfinite(n) or abs(n - 1.0) > Q.NORM_TOLERANCE:
+        if index is not None:
+            name = f"{name}[{index}]"
         raise ValueError(f"`{name}` must be a finite unit quaternion (norm within "
                          f"{Q.NORM_TOLERANCE:g} of 1); got {tuple(q)!r}.")
     return (x / n, y / n, z / n, w / n)
@@ -1554,7 +1557,7 @@ def float_segment(t, q, i, w=None, method="hermite", **options):
     if method != "squad":
         qi = _unit_s(q[0], "q[0]")
         for k in range(i):             # the sign chain up to sample i, as the Interpolator makes it
-            qb = _unit_s(q[k + 1], f"q[{k + 1}]")
+            qb = _unit_s(q[k + 1], "q", k + 1)
             wa = None if w is None else tuple(float(v) for v in w[k])
             wb = None if w is None else tuple(float(v) for v in w[k + 1])
             _, flip = _branch_s(qi, qb, float(t[k + 1]) - float(t[k]), wa, wb)
@@ -1583,7 +1586,7 @@ def float_segment(t, q, i, w=None, method="hermite", **options):
     amb = False
     qmul = S.qmul
     for k in range(hi):
-        qb = _unit_s(q[k + 1], f"q[{k + 1}]")
+        qb = _unit_s(q[k + 1], "q", k + 1)
         qa = qs[k]
         if ws is None:              # _branch_s without rates, written out
             d = qmul((-qa[0], -qa[1], -qa[2], qa[3]), qb)
