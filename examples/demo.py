@@ -108,4 +108,5 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from attitude_fmu.fmu_tools import exit_now
+    exit_now(main())  # not a plain exit: pythonfmu's library crashes Python hosts at exit

@@ -59,9 +59,19 @@ def initial_values(inputs, start):
 
 
 def run_script(code: str, *, timeout=120, cwd=None) -> subprocess.CompletedProcess:
-    """Run Python ``code`` in a fresh interpreter (tests dir on sys.path)."""
-    prelude = f"import sys\nsys.path.insert(0, {str(HERE)!r})\n"
-    return subprocess.run([sys.executable, "-c", prelude + textwrap.dedent(code)],
+    """Run Python ``code`` in a fresh interpreter (tests dir on sys.path).
+
+    A script that runs to its end leaves through ``fmu_tools.exit_now(0)``:
+    pythonfmu 0.7.0's library corrupts a Python host's heap in its exit-time
+    finalizer (see ``exit_now``), an upstream fault after every FMI call has
+    returned; the hosts here judge our FMU, so they stop before it. A script
+    that raises or calls ``sys.exit`` still exits the ordinary way.
+    """
+    # imported first: a host may replace `attitude_fmu` by the FMU's copy and delete it
+    prelude = (f"import sys\nsys.path.insert(0, {str(HERE)!r})\n"
+               "from attitude_fmu.fmu_tools import exit_now as _exit_now\n")
+    epilogue = "\n_exit_now(0)\n"
+    return subprocess.run([sys.executable, "-c", prelude + textwrap.dedent(code) + epilogue],
                           capture_output=True, text=True, timeout=timeout, cwd=cwd)
 
 

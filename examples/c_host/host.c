@@ -14,6 +14,7 @@
  * Quaternions are [x, y, z, w], scalar last.
  */
 #include <dlfcn.h>
+#include <unistd.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -137,5 +138,10 @@ int main(int argc, char **argv) {
     terminate(c);
     free_instance(c);
     dlclose(lib);
-    return 0;
+    /* _exit, not return: pythonfmu 0.7.0's library finalizes its embedded
+       Python at process exit, after numpy's own libraries have run their
+       finalizers, and glibc can then abort the process ("corrupted
+       double-linked list"). Every result is written by now. */
+    fflush(stdout);
+    _exit(0);
 }

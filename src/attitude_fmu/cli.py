@@ -400,10 +400,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Subcommands that load the FMU's library into this process.
+_HOSTS_FMU = ("simulate", "crosscheck")
+
+
 def main(argv=None) -> int:
-    """Run the command; returns the exit status (argparse exits 2 on bad usage)."""
+    """Run the command; returns the exit status (argparse exits 2 on bad usage).
+
+    ``simulate`` and ``crosscheck`` run the FMU in this process and so end
+    it through :func:`attitude_fmu.fmu_tools.exit_now` instead of returning
+    (pythonfmu's library crashes a Python host at interpreter exit).
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
+    code = _run(args)
+    if args.command in _HOSTS_FMU:
+        from .fmu_tools import exit_now
+        exit_now(code)
+    return code
+
+
+def _run(args) -> int:
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
+import os
 import subprocess
 import sys
 import time as _time
@@ -24,7 +25,28 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["build_fmu", "validate_fmu", "simulate", "write_crosscheck", "sample_inputs",
-           "spin_coning", "read_inputs_csv", "OUTPUTS", "INPUTS"]
+           "spin_coning", "read_inputs_csv", "exit_now", "OUTPUTS", "INPUTS"]
+
+def exit_now(code: int = 0):
+    """End a process that has run a pythonfmu FMU: flush stdio, then ``os._exit``.
+
+    pythonfmu 0.7.0's library finalizer runs at process exit, after the
+    Python host has finalized its interpreter, and touches the freed
+    interpreter state: glibc then aborts the host at exit, intermittently,
+    with "corrupted double-linked list" or "free(): corrupted unsorted
+    chunks" (seen in a core dump inside ``_dl_fini``; reported upstream as
+    PythonFMU issues 228 and 229). The run's results are complete by then.
+    Skipping the exit-time finalizers avoids it: every entry point of ours
+    that loads the FMU in its own process (the ``simulate`` and
+    ``crosscheck`` commands, the examples, the test hosts) ends here.
+    """
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError, AttributeError):
+            pass
+    os._exit(int(code))
+
 
 #: Output columns of :func:`simulate` after ``time``.
 OUTPUTS = ([f"q[{i}]" for i in range(1, 5)] + [f"w[{i}]" for i in range(1, 4)]
