@@ -497,6 +497,12 @@ def test_two_sample_segment_finite_or_valueerror(case, u):
         ref = Interpolator(t, q, w, case.variant.method, **opts).segment(0)(ts)
         ang = float(_angle(np.array(qs), np.array(ref[0])))
         turn = 1.0 if w is None else 1.0 + float(np.max(np.linalg.norm(w, axis=1))) * (t[1] - t[0])
+        if opts.get("timing") == "rates":
+            # Loosened (found on a 1e-9 rad turn with 0.1 rad/s rates): the timing's
+            # end slopes are T (w . e) / |phi|, 4e7 there, so two roundings of the same
+            # formula differ by that much more (1.8e-11 rad measured, both twins alike).
+            phi = max(float(_angle(q[0], q[1])), 1e-300)
+            turn *= 1.0 + (turn - 1.0) / phi
         assert ang <= ROUNDING * turn * (1.0 + abs(ts) / (t[1] - t[0]))
         assert np.linalg.norm(np.subtract(ws, ref[1])) * (t[1] - t[0]) <= ROUNDING * turn**2 * (
             1.0 + abs(ts) / (t[1] - t[0]))
