@@ -359,8 +359,8 @@ def test_a_refused_sample_leaves_no_segment_behind():
     assert_allclose(w, (0.0, 0.0, 1.0), atol=EXACT)
 
 
-def test_squad_float_segment_written_out_equals_its_reference_twin():
-    # _SquadSegment's call writes out the products of _squad_eval_s (same operations);
+def test_squad_float_segment_written_out_equals_the_batch_path():
+    # _SquadSegment's call writes out the products of the batch _squad_eval;
     # small-angle branches (n < 1e-4, s < 1e-3, an < 1e-4) included
     from attitude_fmu import interpolation as I
     rng = np.random.default_rng(3)
@@ -374,7 +374,11 @@ def test_squad_float_segment_written_out_equals_its_reference_twin():
         q /= np.linalg.norm(q, axis=1)[:, None]
         i = int(rng.integers(0, 3))
         seg = I.float_segment(list(t), [tuple(x) for x in q], i, None, "squad")
+        col = [np.array(v)[:, None] for v in (seg.A, seg.phi, seg.a, seg.psi)]
         for tt in np.linspace(t[i], t[i + 1], 5):
-            u = (float(tt) - seg.t0) / seg.T
-            ref = I._squad_eval_s(seg.A, seg.phi, seg.a, seg.psi, seg.hp, seg.hs, u, seg.T)
-            assert seg(tt) == ref    # the same floating-point operations: bit-identical
+            u = np.array([(float(tt) - seg.t0) / seg.T])
+            qb, wb = I._squad_eval(np, *col, u, np.array([seg.T]))
+            qs, ws = seg(tt)
+            assert_allclose(qs, qb[:, 0], rtol=0, atol=EXACT)
+            # rates up to ~100 rad/s here (random attitudes 0.05 s apart): relative rounding
+            assert_allclose(ws, wb[:, 0], rtol=0, atol=EXACT * (1.0 + np.abs(wb).max()))

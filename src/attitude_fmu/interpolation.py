@@ -527,8 +527,9 @@ class _Squad:
 
 
 def _squad_eval(xp, A, phi, a, psi, u, T):
-    """squad attitude and rate over arrays of queries (``xp = np``; :func:`_squad_eval_s`
-    is its float twin, kept in step with it by tests/test_interpolation.py)."""
+    """squad attitude and rate over arrays of queries (``xp = np``). Its float twin
+    is :class:`_SquadSegment`, kept equal to it by tests/test_interpolation.py
+    and tests/test_stream.py."""
     sqrt, sin, cos, atan2 = xp.sqrt, xp.sin, xp.cos, (xp.arctan2 if xp is np else xp.atan2)
 
     def where(c, x, y):
@@ -584,49 +585,6 @@ def _squad_eval(xp, A, phi, a, psi, u, T):
     return q, w
 
 
-def _squad_eval_s(A, phi, a, psi, hp, hs, u, T):
-    """Float twin of :func:`_squad_eval` (same operations, without the array plumbing)."""
-    qmul = S.qmul
-    h2 = 0.5 * u
-    S1 = qmul(A, S.qexp((h2 * phi[0], h2 * phi[1], h2 * phi[2])))
-    S2 = qmul(a, S.qexp((h2 * psi[0], h2 * psi[1], h2 * psi[2])))
-    D = qmul((-S1[0], -S1[1], -S1[2], S1[3]), S2)
-    m1 = qmul(hp, D)
-    m2 = qmul(D, hs)
-    d0, d1, d2, d3 = m2[0] - m1[0], m2[1] - m1[1], m2[2] - m1[2], m2[3] - m1[3]
-    vx, vy, vz, c = D
-    s = math.sqrt(vx * vx + vy * vy + vz * vz)
-    b = math.atan2(s, c)
-    if s < 1e-3:
-        g = 1.0 + s * s / 6.0 + 3.0 * s ** 4 / 40.0
-        H = -2.0 / 3.0 - s * s / 5.0
-    else:
-        g = b / s
-        H = (c * s - b) / (s * s * s)
-    k1 = (vx * d0 + vy * d1 + vz * d2) * H - d3
-    L0, L1, L2 = g * vx, g * vy, g * vz
-    h = 2.0 * u * (1.0 - u)
-    hd = 2.0 - 4.0 * u
-    x0, x1, x2 = h * L0, h * L1, h * L2
-    y0 = hd * L0 + h * (g * d0 + vx * k1)
-    y1 = hd * L1 + h * (g * d1 + vy * k1)
-    y2 = hd * L2 + h * (g * d2 + vz * k1)
-    an = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
-    a2 = an * an
-    sinc = 1.0 - a2 / 6.0 + a2 * a2 / 120.0 if an < 1e-4 else math.sin(an) / an
-    ca = math.cos(an)
-    K = -1.0 / 3.0 + a2 / 30.0 if an < 1e-3 else (ca - sinc) / (an * an)
-    xx = x0 * y0 + x1 * y1 + x2 * y2
-    E = (x0 * sinc, x1 * sinc, x2 * sinc, ca)
-    xk = xx * K
-    Ed = (y0 * sinc + x0 * xk, y1 * sinc + x1 * xk, y2 * sinc + x2 * xk, -sinc * xx)
-    q = qmul(S1, E)
-    Ec = (-E[0], -E[1], -E[2], E[3])
-    r1 = qmul(Ec, qmul((phi[0], phi[1], phi[2], 0.0), E))
-    r2 = qmul(Ec, Ed)
-    return q, ((r1[0] + 2.0 * r2[0]) / T, (r1[1] + 2.0 * r2[1]) / T, (r1[2] + 2.0 * r2[2]) / T)
-
-
 class _SquadSegment:
     """Plain-float squad on one interval: ``seg(t) -> (q, w)`` tuples."""
 
@@ -639,7 +597,7 @@ class _SquadSegment:
         self.ambiguous = False
 
     def __call__(self, t):
-        # :func:`_squad_eval_s` with its quaternion products and exponentials written
+        # :func:`_squad_eval` on floats, with its quaternion products and exponentials written
         # out (the same floating-point operations in the same order, less the terms
         # multiplied by the zero scalar parts of hp, hs and [phi, 0]: ~2x faster)
         T = self.T
