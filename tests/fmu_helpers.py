@@ -17,23 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from attitude_fmu.fmu_interface import OUTPUTS
+from attitude_fmu.testing import angle_error as att_angle  # noqa: F401 (the FMU tests import it from here)
 
 HERE = Path(__file__).resolve().parent
 OUT_NAMES = list(OUTPUTS)
-
-
-def att_angle(qa, qb):
-    """Sign-invariant rotation angle (rad) between attitudes, shape (..., 4) -> (...).
-
-    ``|qa - qb| = 2 sin(theta/4)`` and ``|qa + qb| = 2 cos(theta/4)`` for a
-    rotation ``theta`` between them, so ``theta = 4 atan2(|qa -+ qb|)`` with
-    the sign that makes it the short way: stable for tiny and large angles.
-    """
-    qa = np.asarray(qa, dtype=float)
-    qb = np.asarray(qb, dtype=float)
-    minus = np.linalg.norm(qa - qb, axis=-1)
-    plus = np.linalg.norm(qa + qb, axis=-1)
-    return 4.0 * np.arctan2(np.minimum(minus, plus), np.maximum(minus, plus))
 
 
 def quats(res):

@@ -31,6 +31,7 @@ from attitude_fmu.dynamics import (
     rotational_energy,
     scalar_inertia,
 )
+from attitude_fmu.testing import angle_error as angle
 
 # Tolerances (rad for attitude angles, rad/s for rates, dimensionless when relative)
 EXACT_ANGLE = 1e-12  # rad: rkmk4 is exact for rotations about a fixed axis
@@ -46,10 +47,6 @@ TWIN = 1e-12  # rad and rad/s: rotated-axes body vs its principal twin
 
 I_AXI = np.diag([2.0, 2.0, 1.0])
 I_ASYM = np.array([1.0, 2.0, 3.0])
-
-
-def angle(q1, q2):
-    return Q.angle_between(q1, q2)
 
 
 # ---------------------------------------------------------------------------

@@ -18,6 +18,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 from scipy.spatial.transform import Rotation
 
 from attitude_fmu.tables import AttitudeTable, read_table, write_table
+from attitude_fmu.testing import angle_error
 
 #: Quaternions read back from 17-digit text: normalization costs an ulp or two.
 Q_TOL = 1e-15
@@ -69,11 +70,6 @@ def ccsds_dcm(q1, q2, q3, qc):
             [2 * (q1 * q3 + q2 * qc), 2 * (q2 * q3 - q1 * qc), -q1 * q1 - q2 * q2 + q3 * q3 + qc * qc],
         ]
     )
-
-
-def angle_error(q, q_ref):
-    """Sign-invariant angle (rad) between attitudes, computed with scipy."""
-    return (Rotation.from_quat(q) * Rotation.from_quat(q_ref).inv()).magnitude()
 
 
 def conj(q):

@@ -15,6 +15,7 @@ from numpy.testing import assert_allclose
 from attitude_fmu import quaternion as Q
 from attitude_fmu.interpolation import BASE, Interpolator
 from attitude_fmu.interpolation import _two_sided as TS
+from attitude_fmu.testing import angle_error as angle
 from attitude_fmu.testing import spin_coning
 
 EXACT = 1e-13  # rad: the base reproduces the truth (rounding, several turns)
@@ -39,10 +40,6 @@ def interval(q, w, t):
     T = t[1] - t[0]
     d = Q.multiply(Q.conjugate(q[0]), q[1])
     return tuple(d), tuple(T * w[0]), tuple(T * w[1])
-
-
-def angle(q1, q2):
-    return Q.angle_between(q1, q2)
 
 
 def check_exact(q_true, x, y, q0):
