@@ -41,7 +41,16 @@ from _hardened_slave import (
 from pythonfmu.default_experiment import DefaultExperiment
 
 from attitude_fmu import __version__
-from attitude_fmu.fmu_interface import INPUTS, LIBRARY_NAMES, PARAMETER_DEFAULTS, UNITS, VARIABLES
+from attitude_fmu.fmu_interface import (
+    INPUTS,
+    LIBRARY_NAMES,
+    PARAMETER_DEFAULTS,
+    SAMPLE_Q,
+    SAMPLE_T,
+    SAMPLE_W,
+    UNITS,
+    VARIABLES,
+)
 from attitude_fmu.fmu_interface import J as J_NAMES
 from attitude_fmu.stream import METHODS, TIMINGS, SampleStream
 from attitude_fmu.tables import read_table
@@ -333,9 +342,12 @@ class Attitude(HardenedSlave):
         except ValueError as exc:
             self._undo = None
             self._count_rejection(st)
+            msg = _sample_message(exc)
             if self._tracing():
-                self._trace(f"sample at t = {st!r} rejected: {exc}")
-            raise
+                self._trace(f"sample at t = {st!r} rejected: {msg}")
+            raise ValueError(msg) from None
+        if warning is not None:
+            warning = _sample_message(warning)
         self._last_st = st  # (not when add raised: the sample is offered again)
         if status == "new":
             self._accepted += 1
@@ -578,6 +590,25 @@ def _checked_state(state, u_ref, p_ref):
         stream,
         table_hash,
     )
+
+
+#: stream.add's arguments -> the inputs that carry them (whole, and per 0-based component).
+_SAMPLE_INPUTS = {
+    "t": (SAMPLE_T, ()),
+    "q": (SAMPLE_Q[0].rsplit("[", 1)[0], SAMPLE_Q),
+    "w": (SAMPLE_W[0].rsplit("[", 1)[0], SAMPLE_W),
+}
+
+
+def _sample_input(argument, index=None):
+    whole, parts = _SAMPLE_INPUTS[argument]
+    return whole if index is None else parts[index]
+
+
+def _sample_message(msg):
+    """A message of stream.add (SampleError or SampleWarning) naming the FMU's inputs (sample.q[2])."""
+    render = getattr(msg, "message", None)
+    return str(msg) if render is None else render(_sample_input)
 
 
 def _translate(msg):

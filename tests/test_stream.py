@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import pickle
+import re
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from numpy.testing import assert_allclose
 
 from attitude_fmu import _scalar as S
 from attitude_fmu.stream import METHODS, SampleStream, window_size
+from attitude_fmu.tables import AttitudeTable
 from attitude_fmu.testing import angle_error as att_angle
 from attitude_fmu.testing import spin_coning
 
@@ -68,26 +70,43 @@ def test_time_going_backwards_is_rejected_with_a_message_and_changes_nothing():
     before = s.get_state()
     status, msg = s.add(0.5, (0, 0, 0, 1))
     assert status == "old"
-    assert "sample.t = 0.5" in msg and "1.1" in msg
+    assert "`t` = 0.5" in msg and "1.1" in msg
+    assert (msg.argument, msg.index) == ("t", None)
     assert s.get_state() == before
 
 
 @pytest.mark.parametrize(
-    "q, w, t, name",
+    "q, w, t, name, where",
     [
-        ((0, float("nan"), 0, 1), (0, 0, 0), 1.0, "sample.q[2] = nan"),
-        ((0, 0, 0, 1), (0, 0, float("inf")), 1.0, "sample.w[3] = inf"),
-        ((0, 0, 0, 1), (0, 0, 0), float("nan"), "sample.t = nan"),
-        ((0, 0, 0, 0), (0, 0, 0), 1.0, "zero quaternion"),
+        ((0, float("nan"), 0, 1), (0, 0, 0), 1.0, "`q[1]` = nan is not finite", ("q", 1)),
+        ((0, 0, 0, 1), (0, 0, float("inf")), 1.0, "`w[2]` = inf is not finite", ("w", 2)),
+        ((0, 0, 0, 1), (0, 0, 0), float("nan"), "`t` = nan is not finite", ("t", None)),
+        ((0, 0, 0, 0), (0, 0, 0), 1.0, "`q` = [0.0, 0.0, 0.0, 0.0] is a zero quaternion", ("q", None)),
+        ((0, 0, 0, 1), (0, 2e6, 0), 1.0, "`w` = [0.0, 2000000.0, 0.0] rad/s is faster", ("w", None)),
+        ((0, 0, 1), (0, 0, 0), 1.0, "`q` = (0, 0, 1) is not 4 numbers", ("q", None)),
+        ((0, 0, 0, 1), (0, "a", 0), 1.0, "`w` = (0, 'a', 0) is not 3 numbers", ("w", None)),
     ],
 )
-def test_bad_samples_raise_naming_the_component_and_keep_what_is_held(q, w, t, name):
+def test_bad_samples_raise_naming_the_argument_and_keep_what_is_held(q, w, t, name, where):
+    from attitude_fmu.stream import SampleError
+
     s = SampleStream("hermite")
     s.add(0.5, (0, 0, 0, 1))
     before = s.get_state()
-    with pytest.raises(ValueError, match=name.replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(SampleError, match=re.escape(name)) as info:
         s.add(t, q, w)
+    assert isinstance(info.value, ValueError)
+    assert (info.value.argument, info.value.index) == where
     assert s.get_state() == before
+    # an adapter renders the same message with its own names (the FMU: sample.q[2])
+    arg, i = where
+    lib = f"`{arg}`" if i is None else f"`{arg}[{i}]`"
+    assert str(info.value).count(lib) == 1
+
+    def adapter(a, k=None):
+        return f"in.{a}" + ("" if k is None else f"<{k + 1}>")
+
+    assert info.value.message(adapter) == str(info.value).replace(lib, adapter(arg, i))
 
 
 def test_non_unit_quaternion_is_normalized_with_a_warning():
@@ -400,3 +419,87 @@ def test_odd_parameter_types_name_the_parameter(kw):
     name = [k for k in kw if k != "method" or len(kw) == 1][0]
     with pytest.raises((TypeError, ValueError), match=f"`{name}`"):
         SampleStream(**kw)
+
+
+# ---------------------------------------------------------------- base
+@pytest.mark.parametrize("method", ["hermite", "polynomial"])
+def test_base_is_the_librarys_on_streamed_and_table_intervals(method):
+    # spin_coning is torque-free axisymmetric coning: the two-sided base (the
+    # default) is exact on it, the verbatim one (SPICE's) errs by the cubic's
+    # 1e-7; each base gives the Interpolator's values, streamed and from a table
+    from attitude_fmu.interpolation import BASE, BASES, Interpolator
+
+    t, q, w = coning(12)
+    tq = np.arange(0.0, t[-2] + 1e-9, 0.01)
+    qt, wt = spin_coning(tq)
+    table = AttitudeTable(t, q, w)
+    err = {}
+    for base in BASES:
+        opts = {"degree": 3} if method == "polynomial" else {}
+        qi, wi = Interpolator(t, q, w, method, base=base, **opts)(tq)
+        times, out = stream_lookahead(method, t, q, w, base=base)
+        assert_allclose(times, tq, rtol=0, atol=0)
+        qs, ws = np.array([o[0] for o in out]), np.array([o[1] for o in out])
+        s = SampleStream(method, base=base, table=table)
+        tab = [s.output(float(x)) for x in tq]
+        assert not any(o[2] for o in tab)
+        for qo, wo in ((qs, ws), (np.array([o[0] for o in tab]), np.array([o[1] for o in tab]))):
+            assert att_angle(qo, qi).max() < 1e-14
+            assert np.abs(wo - wi).max() < 1e-12
+        err[base] = att_angle(qs, qt).max()
+    assert SampleStream(method).base == BASE == "two_sided"
+    assert err["two_sided"] < 1e-12
+    assert err["verbatim"] > 1e-9  # the option reaches the intervals
+
+
+def test_an_unknown_base_is_refused_naming_it():
+    with pytest.raises(ValueError, match=r"Unknown `base` 'spice'; valid bases are: verbatim, mean_rate"):
+        SampleStream("hermite", base="spice")
+
+
+# ---------------------------------------------------------------- tables as arrays
+def test_a_table_is_held_as_its_arrays_memory_per_row_is_flat():
+    # the stream keeps the table's own arrays (nothing per row) and builds the
+    # intervals it outputs from the rows of their windows
+    import tracemalloc
+
+    n = 200_000
+    t, q, w = coning(n)
+    table = AttitudeTable(t, q, w)
+    tracemalloc.start()
+    try:
+        s = SampleStream("hermite", table=table)
+        held = tracemalloc.get_traced_memory()[0]
+        tq = np.array([0.05, 1234.56, t[-1] - 0.03])
+        out = [s.output(float(x)) for x in tq]
+        current, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert s.samples == n
+    assert held < 2 * n and current < 2 * n  # < 2 B/row held (the arrays were 64 B/row)
+    assert peak < 100 * n  # the load's checks (the rows as tuples took ~400 B/row)
+    qt, _ = spin_coning(tq)
+    assert att_angle(np.array([o[0] for o in out]), qt).max() < 1e-12  # two-sided: exact
+    assert not any(o[2] for o in out)
+
+
+def test_table_rows_are_made_sign_continuous():
+    # rows of either sign: the rows held (the buffer seed, propagation anchors)
+    # are the table's up to sign, each with a positive dot with the one before
+    rng = np.random.default_rng(5)
+    t, q, w = coning(40)
+    signs = rng.choice([-1.0, 1.0], size=40)
+    table = AttitudeTable(t, q * signs[:, None], w)
+    for method in ("hermite", "squad", "propagate", "polynomial"):
+        s = SampleStream(method, table=table, degree=7)
+        plain = SampleStream(method, table=AttitudeTable(t, q, w), degree=7)
+        buf = np.array([r[1] for r in s.get_state()["buf"]])
+        assert len(buf) == window_size(method, 7)
+        k = len(buf)
+        assert_allclose(np.abs(buf), np.abs(q[-k:]), rtol=0, atol=EXACT)
+        assert np.all(np.einsum("ij,ij->i", buf[1:], buf[:-1]) > 0.0)
+        for x in (0.05, 1.25, 3.85, 4.2):  # (4.2: past the table, propagated)
+            qo, qp = s.output(x)[0], plain.output(x)[0]
+            assert att_angle(np.array(qo), np.array(qp)) < 1e-12  # the signs change nothing
+            if method == "hermite" and x < t[-1]:
+                assert att_angle(np.array(qo), spin_coning([x])[0][0]) < 1e-12  # two-sided: exact

@@ -58,11 +58,14 @@ from . import _scalar as S
 from . import interpolation as _interp
 from ._checks import ArgumentTypeError, as_array, as_scalar
 from .interpolation._extrapolate import PROPAGATION_STEP, DynamicsSegment
+from .interpolation._registry import _check_base, _check_intervals, _check_turns
 from .interpolation._segment import build_segment
 
 __all__ = [
     "METHODS",
     "PROPAGATION_STEP",
+    "SampleError",
+    "SampleWarning",
     "TIMINGS",
     "TIME_TOLERANCE",
     "SampleStream",
@@ -123,12 +126,6 @@ def window_size(method: str, degree: int | None = None) -> int:
     return before + after + 2
 
 
-def _require_finite(q, w, what):
-    v = q[0] + q[1] + q[2] + q[3] + w[0] + w[1] + w[2]
-    if v - v != 0.0:
-        raise ValueError(f"{what} gives a non-finite attitude or rate")
-
-
 def _rate_ok(w) -> bool:
     """Whether the body rate ``w`` (3 finite floats, rad/s) is at most :data:`MAX_RATE`."""
     a, b, c = (abs(float(x)) for x in w)
@@ -140,6 +137,94 @@ def _finite(*values) -> bool:
         if not math.isfinite(v):
             return False
     return True
+
+
+_MAX_RATE2 = MAX_RATE * MAX_RATE
+#: The methods that take a ``base`` (the rate-using polynomial ones).
+_BASED = ("hermite", "polynomial")
+
+
+def _library_name(argument, index=None):
+    """How the library's messages name an argument of :meth:`SampleStream.add`: `` `q[1]` ``."""
+    return f"`{argument}`" if index is None else f"`{argument}[{index}]`"
+
+
+def _render(template, argument, index, name):
+    arg = "" if argument is None else name(argument, index)
+    return template.format(arg=arg, t=name("t"), q=name("q"), w=name("w"))
+
+
+class SampleError(ValueError):
+    """A sample refused by :meth:`SampleStream.add`, naming the argument at fault.
+
+    Attributes
+    ----------
+    argument : str or None
+        ``"t"``, ``"q"`` or ``"w"`` (the argument of :meth:`~SampleStream.add`),
+        None when the sample as a whole is refused (its interval).
+    index : int or None
+        The 0-based component of ``argument`` at fault, or None.
+
+    ``str(error)`` names the arguments as the library does (`` `q[1]` ``);
+    :meth:`message` renders the same message with other names (an adapter's
+    variables).
+    """
+
+    def __init__(self, template, argument=None, index=None):
+        self.template, self.argument, self.index = template, argument, index
+        super().__init__(_render(template, argument, index, _library_name))
+
+    def message(self, name=_library_name):
+        """The message with ``name(argument, index=None) -> str`` naming the arguments."""
+        return _render(self.template, self.argument, self.index, name)
+
+
+class SampleWarning(str):
+    """A warning of :meth:`SampleStream.add`: a str (library names), with :class:`SampleError`'s
+    ``argument``, ``index`` and :meth:`message`."""
+
+    def __new__(cls, template, argument=None, index=None):
+        self = super().__new__(cls, _render(template, argument, index, _library_name))
+        self.template, self.argument, self.index = template, argument, index
+        return self
+
+    message = SampleError.message
+
+
+def _refuse_shape(t, q, w):
+    for name, value, n in (("q", q, 4), ("w", w, 3)):
+        try:
+            ok = len(value) == n and all(isinstance(float(e), float) for e in value)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise SampleError(
+                f"{{{name}}} = {value!r} is not {n} numbers; sample at t = {t!r} refused.", name
+            )
+    raise SampleError(f"sample at t = {t!r} refused: {{q}} = {q!r}, {{w}} = {w!r} are not numbers.")
+
+
+def _not_finite(row, exc):
+    msg = str(exc).replace("{", "{{").replace("}", "}}")
+    return SampleError(
+        f"sample at t = {row[0]!r} ({{q}} = {list(row[1])}, {{w}} = {list(row[2])}) refused: "
+        f"the interpolation to it is not finite ({msg})."
+    )
+
+
+def _check_segment(seg, ta, tb):
+    """Raise ValueError unless the interval ``seg`` from ``ta`` to ``tb`` (s) evaluates to finite values."""
+    coefficients = getattr(seg, "coefficients", None)
+    if coefficients is not None:
+        v = sum(coefficients())
+        if v - v != 0.0:
+            raise ValueError("its coefficients are not finite")
+    # one evaluation inside (finite coefficients can still give |p| = 0)
+    tf = 0.5 * (ta + tb)
+    q, w = seg(tf)
+    v = q[0] + q[1] + q[2] + q[3] + w[0] + w[1] + w[2]
+    if v - v != 0.0:
+        raise ValueError(f"q = {list(q)}, w = {list(w)} at t = {tf!r}")
 
 
 class SampleStream:
@@ -155,6 +240,11 @@ class SampleStream:
         Polynomial degree for ``method="polynomial"`` (default
         :attr:`~attitude_fmu.interpolation.MethodSpec.stream_degree`, 3: the
         registry says why it differs from the library's 7).
+    base : {"two_sided", "verbatim", "mean_rate", "auto"}, optional
+        The base of the rate-using methods (``hermite``, ``polynomial``), as
+        for :class:`~attitude_fmu.interpolation.Interpolator`: default
+        :data:`attitude_fmu.interpolation.BASE` (``"two_sided"``). Applied to
+        streamed and table intervals alike; the other methods ignore it.
     inertia : array_like, shape (3, 3) or (3,), optional
         Body inertia tensor (kg.m2). ``None``: unit isotropic (past the newest
         sample the attitude then coasts at constant rate unless torque is
@@ -176,7 +266,7 @@ class SampleStream:
     Raises
     ------
     ValueError
-        Unknown ``method``/``timing``, bad ``degree``, ``delay``, ``inertia``,
+        Unknown ``method``/``timing``/``base``, bad ``degree``, ``delay``, ``inertia``,
         ``q0``, ``w0`` or table, each message naming the argument.
     """
 
@@ -186,6 +276,7 @@ class SampleStream:
         *,
         timing="linear",
         degree=None,
+        base=None,
         inertia=None,
         q0=(0.0, 0.0, 0.0, 1.0),
         w0=(0.0, 0.0, 0.0),
@@ -206,6 +297,7 @@ class SampleStream:
                 f"`degree` must be an odd integer >= 3 (a Hermite fit on the sample "
                 f"rates over (degree+1)/2 samples), got {degree!r}."
             )
+        base = _check_base(base)
         delay = as_scalar(delay, "delay", finite=False)
         start_time = as_scalar(start_time, "start_time", finite=False)
         if not (math.isfinite(delay) and delay >= 0.0):
@@ -215,9 +307,11 @@ class SampleStream:
         self.method = method
         self.timing = timing
         self.degree = int(degree)
+        self.base = base
         self.delay = float(delay)
         self.start_time = float(start_time)
         self.window = window_size(method, degree)
+        self._lead = _interp.window(method, self.degree, True)[0]  # samples kept before now's interval
         self._set_inertia(inertia)
         q0 = tuple(as_array(q0, "q0", finite=False).ravel().tolist())
         w0 = tuple(as_array(w0, "w0", finite=False).ravel().tolist())
@@ -231,10 +325,11 @@ class SampleStream:
             )
         self.q0 = S.qnormalize(q0)
         self.w0 = w0
-        self._table = None
-        self._table_t = []
-        self._table_rows = []
+        self._table = None  # True when a table segment has intervals
+        self._table_n = 0  # table rows
+        self._table_span = (math.inf, -math.inf)
         self._tsegs = []
+        self._tail_rows = []
         if table is not None:
             self._load_table(table)
         self.reset()
@@ -259,90 +354,70 @@ class SampleStream:
         return self._J_rows, self._Jinv_rows
 
     def _load_table(self, table):
-        """Validate the table's segments and build one interpolator per segment."""
-        segments = list(getattr(table, "segments", None) or [table])
-        self._tsegs = []  # (times list, interpolator or None) per segment
-        rows_all = []
-        for k, seg in enumerate(segments):
-            where = "`table`" if len(segments) == 1 else f"`table` segment {k + 1}"
-            rows, has_w = self._table_rows_of(seg, where)
-            itp = None
-            if len(rows) >= 2 and self.method != "propagate":
-                try:
-                    itp = self._make_interpolator(rows, has_w)
-                except ValueError as exc:
-                    raise ValueError(f"{where}: {exc}") from None
-            self._tsegs.append(([r[0] for r in rows], itp))
-            last_start = len(rows_all)
-            rows_all.extend(rows)
-        # sign-continuous rows (anchors of the propagation and the buffer's seed)
-        cont = []
-        for r in rows_all:
-            if cont and sum(a * b for a, b in zip(cont[-1][1], r[1])) < 0.0:
-                r = (r[0], tuple(-x for x in r[1]), r[2])
-            cont.append(r)
-        self._table_rows = cont
-        self._table_t = [r[0] for r in cont]
-        self._tail_rows = cont[last_start:]  # streamed samples continue the last segment
-        self._table = True if any(itp is not None for _, itp in self._tsegs) else None
-
-    def _table_rows_of(self, seg, where):
+        """Check the table's segments (the table model's checks) and hold them as their arrays."""
         import numpy as np
 
-        t = np.asarray(seg.t, dtype=float)
-        q = np.asarray(seg.q, dtype=float)
-        has_w = getattr(seg, "w", None) is not None
-        w = np.asarray(seg.w, dtype=float) if has_w else np.zeros((t.size, 3))
-        if t.ndim != 1 or t.size < 1 or q.shape != (t.size, 4):
-            raise ValueError(
-                f"{where} must hold N times and (N, 4) quaternions, got t {t.shape}, q {q.shape}."
-            )
-        if w.shape != (t.size, 3):
-            raise ValueError(f"{where} rates must have shape ({t.size}, 3), got {w.shape}.")
-        if self._uses_rates() and self.method != "polynomial" and not has_w:
-            raise ValueError(f"{where} has no rates, and method {self.method!r} needs them.")
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q)) and np.all(np.isfinite(w))):
-            raise ValueError(f"{where} holds NaN or inf values.")
-        if t.size > 1 and np.any(np.diff(t) <= 0.0):
-            i = int(np.flatnonzero(np.diff(t) <= 0.0)[0])
-            raise ValueError(
-                f"{where} times must be strictly increasing; t[{i}] = {t[i]!r}, t[{i + 1}] = {t[i + 1]!r}."
-            )
-        big = np.max(np.abs(q), axis=1)
-        if np.any(big == 0.0):
-            raise ValueError(f"{where} row {int(np.flatnonzero(big == 0.0)[0])} has a zero quaternion.")
-        with np.errstate(over="ignore", under="ignore"):
-            n = np.linalg.norm(q, axis=1)
-        if np.all((n > 1e-150) & (n < 1e150)):
-            q = q / n[:, None]
-        else:  # rows of 1e200 or 1e-200 components: scaled first
-            from .quaternion import normalize
+        from . import quaternion as Q
+        from .tables import AttitudeTable
 
-            q = normalize(q)
-        # rows without rates carry w = None (the method's own rate is used there)
-        return (
-            [
-                (float(t[i]), tuple(map(float, q[i])), tuple(map(float, w[i])) if has_w else None)
-                for i in range(t.size)
-            ],
-            has_w,
-        )
+        segments = list(getattr(table, "segments", None) or [table])
+        self._tsegs = []  # a _TableSegment per segment
+        last = None
+        for k, seg in enumerate(segments):
+            where = "`table`" if len(segments) == 1 else f"`table` segment {k + 1}"
+            if not isinstance(seg, AttitudeTable):  # (a table is checked when it is made)
+                try:
+                    # quaternions of any norm are normalized (as streamed samples are)
+                    q = Q.as_quaternion(seg.q, "q", tolerance=math.inf)
+                    seg = AttitudeTable(seg.t, q, getattr(seg, "w", None))
+                except (ValueError, TypeError) as exc:
+                    raise type(exc)(f"{where}: {exc}") from None
+            if len(seg) < 1:
+                raise ValueError(f"{where} holds no sample.")
+            if seg.w is None and self._uses_rates() and self.method != "polynomial":
+                raise ValueError(f"{where} has no rates, and method {self.method!r} needs them.")
+            ts = _TableSegment(self, seg.t, seg.q, seg.w)
+            if ts.n >= 2 and self.method != "propagate":
+                try:  # the checks of every interval's Interpolator, on the whole segment
+                    _check_intervals(np.diff(seg.t), seg.t)
+                    if ts.w is not None:
+                        _check_turns(ts.w, seg.t)
+                except ValueError as exc:
+                    raise ValueError(f"{where}: {exc}") from None
+            # sign-continuous rows across the table (anchors of the propagation, the
+            # buffer's seed): a row is negated when its dot with the previous one is < 0
+            ts.set_signs(last)
+            last = ts.row(ts.n - 1)[1]
+            self._tsegs.append(ts)
+        tail = self._tsegs[-1]  # streamed samples continue the last segment
+        self._tail_rows = [tail.row(i) for i in range(max(0, tail.n - self.window), tail.n)]
+        self._table_n = sum(ts.n for ts in self._tsegs)
+        self._table_span = (self._tsegs[0].t0, tail.t1)
+        self._table = True if any(ts.n >= 2 for ts in self._tsegs) and self.method != "propagate" else None
 
-    def _make_interpolator(self, rows, has_w=True):
+    def _make_interpolator(self, rows, has_w=True, arrays=None):
+        """Interpolator of the method on ``rows`` (t, q, w) tuples, or on ``arrays`` (t, q, w or None)."""
         import numpy as np
 
         Interpolator = _interp.Interpolator
-        t = np.array([r[0] for r in rows])
-        q = np.array([r[1] for r in rows])
-        rated = has_w and self._uses_rates() and all(r[2] is not None for r in rows)
-        w = np.array([r[2] for r in rows]) if rated else None
+        if arrays is None:
+            t = np.array([r[0] for r in rows])
+            q = np.array([r[1] for r in rows])
+            rated = has_w and self._uses_rates() and all(r[2] is not None for r in rows)
+            w = np.array([r[2] for r in rows]) if rated else None
+        else:
+            t, q, w = arrays
+            rated = w is not None and self._uses_rates()
+            w = w if rated else None
         opts = {}
         if self.method == "slerp":
             opts["timing"] = self.timing
+        if self.method in _BASED:
+            opts["base"] = self.base
         if self.method == "polynomial":
             # while fewer samples than the window arrived, the highest odd degree they
             # allow (Hermite on rates: 2n - 1; Lagrange on positions: n - 1)
-            most = 2 * len(rows) - 1 if rated else len(rows) - 1
+            most = 2 * len(t) - 1 if rated else len(t) - 1
             most -= most % 2 == 0
             opts["degree"] = max(1, min(self.degree, most))
         return Interpolator(t, q, w, method=self.method, **opts)
@@ -353,8 +428,7 @@ class SampleStream:
     # ------------------------------------------------------------------ state
     def reset(self):
         """Forget every streamed sample and restart the plant at ``q0``, ``w0``."""
-        self._itp_cache_from = None
-        rows = self._tail_rows[-self.window :] if self._table_t else []
+        rows = self._tail_rows[-self.window :]
         self._buf = list(rows)
         self._streamed = 0
         self._newest_t = rows[-1][0] if rows else -math.inf
@@ -369,13 +443,22 @@ class SampleStream:
         self._rebuild()
 
     def _rebuild(self):
-        """Work for the current buffer: its interval segments and the segment caches."""
+        """Work for the current buffer: its interval segments (a fresh cache), no current segment.
+
+        ``self._segs`` (:class:`_BufferSegments`) when the buffer's intervals
+        are built on floats; a sample then extends it in place
+        (:meth:`add`). Otherwise (polynomial beyond 2 samples, a table tail
+        without rates) an Interpolator on the buffer, rebuilt per sample.
+        """
         self._buf_t = [r[0] for r in self._buf]
         self._itp = None
-        if len(self._buf) >= 2 and self.method != "propagate":
+        self._segs = None
+        if self.method != "propagate":
             if self._float_window():
-                self._itp = _BufferSegments(self, self._buf, self._itp_prev_cache())
-            else:  # polynomial beyond 2 samples (or a table tail without rates): numpy
+                self._segs = _BufferSegments(self, self._buf)
+                if len(self._buf) >= 2:
+                    self._itp = self._segs
+            elif len(self._buf) >= 2:
                 self._itp = self._make_interpolator(self._buf, True)
         self._rebuild_caches()
 
@@ -386,13 +469,10 @@ class SampleStream:
             return self.window == 2 and all(r[2] is not None for r in self._buf)
         return _interp.METHODS[self.method].build_on_floats
 
-    def _itp_prev_cache(self):
-        prev = getattr(self, "_itp_cache_from", None)
-        return prev._cache if isinstance(prev, _BufferSegments) else None
-
     def _rebuild_caches(self):
         self._seg = None
         self._seg_amb = False
+        self._seg_cut = False  # the current segment's window ends at the newest sample, cut
         self._lo, self._hi = math.inf, -math.inf  # time span of the current segment
         self._end_w = None
 
@@ -431,7 +511,7 @@ class SampleStream:
     @property
     def samples(self) -> int:
         """Samples held in memory (table rows plus streamed samples in the buffer)."""
-        return len(self._table_t) + min(self._streamed, len(self._buf))
+        return self._table_n + min(self._streamed, len(self._buf))
 
     @property
     def newest_time(self) -> float:
@@ -464,44 +544,56 @@ class SampleStream:
             ``"new"`` (taken), ``"same"`` (within the tolerance of the newest
             sample: the same sample, ignored) or ``"old"`` (older than the
             newest sample: rejected, nothing held changes).
-        warning : str or None
-            A message for the log, or None.
+        warning : SampleWarning or None
+            A message for the log (a str naming the arguments: `` `t` ``,
+            `` `q` ``), or None.
 
         Raises
         ------
-        ValueError
-            NaN or inf anywhere, a zero quaternion, a rate above
+        SampleError
+            (a ValueError) NaN or inf anywhere, a zero quaternion, a rate above
             :data:`MAX_RATE`, or an interval to the newest held sample whose
-            interpolation is not finite; the message names the component
-            (``sample.q[2]``) and the value. Nothing held changes.
+            interpolation is not finite; the message names the argument or
+            its component, 0-based (`` `q[1]` ``), and the value, as do the
+            error's ``argument`` and ``index``. Nothing held changes.
         """
         t = float(t)
         if not math.isfinite(t):
-            raise ValueError(f"sample.t = {t!r} is not finite; sample refused.")
-        v = sum(q) + sum(w)
+            raise SampleError(f"{{t}} = {t!r} is not finite; sample refused.", "t")
+        try:
+            x, y, z, s = q
+            a, b, c = w
+            x, y, z, s, a, b, c = float(x), float(y), float(z), float(s), float(a), float(b), float(c)
+        except (ValueError, TypeError):
+            _refuse_shape(t, q, w)
+        v = x + y + z + s + a + b + c
         if v - v != 0.0:  # NaN or inf somewhere (or a finite sum that overflowed): find it
-            for i, x in enumerate(q):
-                if not math.isfinite(x):
-                    raise ValueError(f"sample.q[{i + 1}] = {x!r} is not finite; sample at t = {t!r} refused.")
-            for i, x in enumerate(w):
-                if not math.isfinite(x):
-                    raise ValueError(f"sample.w[{i + 1}] = {x!r} is not finite; sample at t = {t!r} refused.")
-        if not self.is_new(t):
-            if t < self._newest_t - time_tolerance(t):
-                return "old", (
-                    f"sample.t = {t!r} is older than the newest sample held "
-                    f"(t = {self._newest_t!r}); sample ignored."
+            for name, values in (("q", (x, y, z, s)), ("w", (a, b, c))):
+                for i, e in enumerate(values):
+                    if not math.isfinite(e):
+                        raise SampleError(
+                            f"{{arg}} = {e!r} is not finite; sample at t = {t!r} refused.", name, i
+                        )
+        newest = self._newest_t
+        tol = TIME_TOLERANCE_ULPS * math.ulp(max(1.0, abs(t)))
+        if not t - newest > tol:  # (not is_new(t))
+            if t < newest - tol:
+                return "old", SampleWarning(
+                    f"{{t}} = {t!r} is older than the newest sample held (t = {newest!r}); sample ignored.",
+                    "t",
                 )
             return "same", None
-        if not _rate_ok(w):
-            raise ValueError(
-                f"sample.w = {[float(x) for x in w]} rad/s is faster than {MAX_RATE:g} "
-                f"rad/s (wrong units?); sample at t = {t!r} refused."
+        if not a * a + b * b + c * c <= _MAX_RATE2:
+            raise SampleError(
+                f"{{w}} = {[a, b, c]} rad/s is faster than {MAX_RATE:g} "
+                f"rad/s (wrong units?); sample at t = {t!r} refused.",
+                "w",
             )
-        x, y, z, s = (float(v) for v in q)
         big = max(abs(x), abs(y), abs(z), abs(s))
         if big == 0.0:
-            raise ValueError(f"sample.q = {[x, y, z, s]} is a zero quaternion; sample at t = {t!r} refused.")
+            raise SampleError(
+                f"{{q}} = {[x, y, z, s]} is a zero quaternion; sample at t = {t!r} refused.", "q"
+            )
         if 1e-150 < big < 1e150:  # (the same rounding as a table's q / |q|)
             xs, ys, zs, ss, scale = x, y, z, s, 1.0
         else:
@@ -512,62 +604,66 @@ class SampleStream:
         n = ns * scale
         warning = None
         if abs(n - 1.0) > UNIT_TOLERANCE:
-            warning = f"sample.q = {[x, y, z, s]} at t = {t!r} has norm {n!r}, not 1; normalized."
-        qn = (xs / ns, ys / ns, zs / ns, ss / ns)
-        if self._buf and sum(a * b for a, b in zip(self._buf[-1][1], qn)) < 0.0:
-            qn = (-qn[0], -qn[1], -qn[2], -qn[3])
-        wt = tuple(float(v) for v in w)
-        # nothing held changes until the new buffer is known to interpolate finitely
-        kept = (self._buf, self._buf_t, self._itp, self._streamed, self._newest_t)
-        self._itp_cache_from = self._itp  # segments of intervals the new buffer still holds
-        self._buf = self._buf + [(t, qn, wt)]
+            warning = SampleWarning(
+                f"{{q}} = {[x, y, z, s]} at t = {t!r} has norm {n!r}, not 1; normalized.", "q"
+            )
+        xs, ys, zs, ss = xs / ns, ys / ns, zs / ns, ss / ns
+        buf = self._buf
+        if buf:
+            lq = buf[-1][1]
+            if lq[0] * xs + lq[1] * ys + lq[2] * zs + lq[3] * ss < 0.0:
+                xs, ys, zs, ss = -xs, -ys, -zs, -ss
+        row = (t, (xs, ys, zs, ss), (a, b, c))
+        segs = self._segs
+        if segs is not None:
+            # the float path: the new interval built and checked first, then the buffer grows in place
+            if buf:
+                try:
+                    segs.check_newest(row)
+                except (ValueError, ArithmeticError) as exc:
+                    raise _not_finite(row, exc) from None
+            buf.append(row)
+            self._buf_t.append(t)
+            self._streamed += 1
+            self._newest_t = t
+            self._prune(now)
+            if len(buf) >= 2:
+                self._itp = segs
+            if self._seg_cut or self._lo < self._buf_t[0]:
+                self._lo, self._hi = math.inf, -math.inf  # (the current segment changes)
+            self._end_w = None
+            return "new", warning
+        # a new buffer, held only once it is known to interpolate finitely
+        kept = (self._buf, self._buf_t, self._itp, self._segs, self._streamed, self._newest_t)
+        self._buf = buf + [row]
+        self._buf_t = self._buf_t + [t]
         self._streamed += 1
         self._newest_t = t
         try:
             self._prune(now)
             self._rebuild()
-            self._check_newest_interval()
+            if self._itp is not None:
+                n = len(self._buf)
+                _check_segment(self._itp.segment(n - 2), self._buf_t[-2], self._buf_t[-1])
         except (ValueError, ArithmeticError) as exc:
-            self._buf, self._buf_t, self._itp, self._streamed, self._newest_t = kept
-            self._itp_cache_from = None
+            self._buf, self._buf_t, self._itp, self._segs, self._streamed, self._newest_t = kept
             self._rebuild_caches()
-            raise ValueError(
-                f"sample at t = {t!r} (sample.q = {[x, y, z, s]}, sample.w = "
-                f"{list(wt)}) refused: the interpolation to it is not finite "
-                f"({exc})."
-            ) from None
-        self._itp_cache_from = None
+            raise _not_finite(row, exc) from None
         return "new", warning
-
-    def _check_newest_interval(self):
-        """Raise ValueError unless the newest interval evaluates to finite values."""
-        if self._itp is None or len(self._buf) < 2:
-            return
-        seg = self._itp.segment(len(self._buf) - 2)
-        coefficients = getattr(seg, "coefficients", None)
-        if coefficients is not None:
-            v = sum(coefficients())
-            if v - v != 0.0:
-                raise ValueError("its coefficients are not finite")
-        # one evaluation inside (finite coefficients can still give |p| = 0)
-        tf = 0.5 * (self._buf_t[-2] + self._buf_t[-1])
-        q, w = seg(tf)
-        v = q[0] + q[1] + q[2] + q[3] + w[0] + w[1] + w[2]
-        if v - v != 0.0:
-            raise ValueError(f"q = {list(q)}, w = {list(w)} at t = {tf!r}")
 
     def _prune(self, now):
         """Drop samples older than the window around the interval of ``now``."""
-        keep_from = len(self._buf) - self.window
+        buf_t = self._buf_t
+        keep_from = len(buf_t) - self.window
         if now is not None:
             if self.method == "propagate":  # the newest sample at or before now
-                i = bisect_left(self._buf_t, now + time_tolerance(now)) - 1
+                i = bisect_left(buf_t, now + time_tolerance(now)) - 1
             else:  # the interval containing now (the left one at a sample time)
-                i = bisect_left(self._buf_t, now) - 1
-            lead = _interp.window(self.method, self.degree, True)[0]
-            keep_from = min(keep_from, max(0, i - lead))
+                i = bisect_left(buf_t, now) - 1
+            keep_from = min(keep_from, max(0, i - self._lead))
         if keep_from > 0:
             del self._buf[:keep_from]
+            del buf_t[:keep_from]
 
     # ------------------------------------------------------------------ output
     def output(self, t, torque=(0.0, 0.0, 0.0)):
@@ -602,7 +698,11 @@ class SampleStream:
         """
         tau = t - self.delay
         try:
-            q, w, extrap, amb = self._output(tau, torque)
+            if self._lo < tau <= self._hi:  # fast path: still in the current segment
+                q, w = self._seg(tau)
+                extrap, amb = False, self._seg_amb
+            else:
+                q, w, extrap, amb = self._output(tau, torque)
         except (ValueError, ArithmeticError) as exc:
             raise ValueError(
                 f"the output at t = {t!r} cannot be computed ({exc}); nothing held changed."
@@ -619,39 +719,38 @@ class SampleStream:
         return q, w, extrap, amb
 
     def _output(self, tau, torque):
-        if self._lo < tau <= self._hi:  # fast path: still in the current segment
-            q, w = self._seg(tau)
-            extrap, amb = False, self._seg_amb
-        else:
-            q = w = None
-            extrap = True
-            amb = False
-            if self.method != "propagate":
-                tt = self._table_t
-                if self._table is not None and tt[0] <= tau <= tt[-1]:
-                    # the later segment serves a time shared by two; a gap between
-                    # segments is no interval: the output propagates across it
-                    self._lo, self._hi = math.inf, -math.inf
-                    for times, itp in reversed(self._tsegs):
-                        if itp is not None and times[0] <= tau <= times[-1]:
-                            self._select(itp, times, max(0, bisect_left(times, tau) - 1))
-                            break
-                elif self._itp is not None and self._buf_t[0] <= tau <= self._buf_t[-1]:
-                    self._select(self._itp, self._buf_t, max(0, bisect_left(self._buf_t, tau) - 1))
-                else:
-                    self._lo, self._hi = math.inf, -math.inf
-                if self._lo <= tau <= self._hi:
-                    q, w = self._seg(tau)
-                    extrap, amb = False, self._seg_amb
-            if q is None:
-                q, w = self._propagate(tau, torque)
-        return q, w, extrap, amb
+        """The output at ``tau`` off the fast path: select the segment holding it, or propagate."""
+        if self.method != "propagate":
+            self._lo, self._hi = math.inf, -math.inf
+            if self._table is not None and self._table_span[0] <= tau <= self._table_span[1]:
+                # the later segment serves a time shared by two; a gap between
+                # segments is no interval: the output propagates across it
+                for ts in reversed(self._tsegs):
+                    if ts.n >= 2 and ts.t0 <= tau <= ts.t1:
+                        i = max(0, ts.index(tau) - 1)
+                        self._select(ts, ts.t, i, False)
+                        break
+            elif self._itp is not None and self._buf_t[0] <= tau <= self._buf_t[-1]:
+                bt = self._buf_t
+                i = max(0, bisect_left(bt, tau) - 1)
+                # a window reaching the newest sample changes with the next one
+                self._select(self._itp, bt, i, self._segs is None or i + 2 + self._segs.after > len(bt))
+            if self._lo <= tau <= self._hi:
+                q, w = self._seg(tau)
+                return q, w, False, self._seg_amb
+        q, w = self._propagate(tau, torque)
+        return q, w, True, False
 
-    def _select(self, itp, times, i):
-        """Make interval ``i`` of ``itp`` (sample times ``times``) the current segment."""
+    def _select(self, itp, times, i, cut):
+        """Make interval ``i`` of ``itp`` (sample times ``times``) the current segment.
+
+        ``cut``: the segment changes when a sample arrives (its window reaches
+        the newest sample, or the buffer's interpolator is rebuilt per sample).
+        """
         self._seg = itp.segment(i)
         self._seg_amb = bool(self._seg.ambiguous)
-        self._lo, self._hi = times[i], times[i + 1]
+        self._seg_cut = cut
+        self._lo, self._hi = float(times[i]), float(times[i + 1])
 
     def _anchor(self, tau):
         """Newest held sample at or before ``tau`` as ``(t, q, w)``, or None."""
@@ -670,18 +769,18 @@ class SampleStream:
         i = bisect_left(self._buf_t, tau + time_tolerance(tau)) - 1
         if i >= 0:
             return buf[i]
-        tt = self._table_t
-        i = bisect_left(tt, tau + time_tolerance(tau)) - 1
-        if i >= 0:
-            return self._table_rows[i]
+        edge = tau + time_tolerance(tau)
+        for ts in reversed(self._tsegs):  # the newest table row before edge
+            if ts.t0 < edge:
+                return ts.row(ts.index(edge) - 1)
         return None
 
     def _table_rate(self, t):
         """Rate (rad/s) at table time ``t``: the end of its segment's interval before ``t``."""
-        for times, itp in reversed(self._tsegs):
-            if itp is not None and times[0] <= t <= times[-1]:
-                i = max(0, bisect_left(times, t) - 1)
-                return tuple(itp.segment(i)(t)[1])
+        if self.method != "propagate":
+            for ts in reversed(self._tsegs):
+                if ts.n >= 2 and ts.t0 <= t <= ts.t1:
+                    return tuple(ts.segment(max(0, ts.index(t) - 1))(t)[1])
         return (0.0, 0.0, 0.0)  # a lone sample without rates: hold it
 
     def _propagate(self, tau, torque):
@@ -707,7 +806,6 @@ class SampleStream:
             self._plant, self._plant_anchor, self._plant_seg = plant, plant_anchor, seg
             self._plant_torque, self._plant_time = ptorque, ptime
             return q0, w0
-        what = f"propagating {tau - t0!r} s with torque {list(tq)} N.m"
         J, Jinv = self._dynamics()
         q = w = (math.nan,) * 4
         try:
@@ -730,9 +828,13 @@ class SampleStream:
                 q, w = seg(tau)
             except (ArithmeticError, ValueError):  # DivergenceError, or sin(inf) of a coast
                 q = (math.nan,) * 4
-        if seg is not None and seg.coasting:
-            what = f"coasting {tau - seg.t0!r} s at w = {list(seg.w0)} rad/s"
-        _require_finite(q, w, what)
+        v = q[0] + q[1] + q[2] + q[3] + w[0] + w[1] + w[2]
+        if v - v != 0.0:
+            if seg is not None and seg.coasting:
+                what = f"coasting {tau - seg.t0!r} s at w = {list(seg.w0)} rad/s"
+            else:
+                what = f"propagating {tau - t0!r} s with torque {list(tq)} N.m"
+            raise ValueError(f"{what} gives a non-finite attitude or rate")
         seg.rebase()
         self._plant, self._plant_anchor, self._plant_seg = (seg.t0, seg.q0, seg.w0), plant_anchor, seg
         self._plant_torque, self._plant_time = tq, tau
@@ -750,35 +852,179 @@ class _BufferSegments:
     which :meth:`SampleStream.output` makes continuous). Tens of us per
     interval instead of the Interpolator's 0.1-0.6 ms per arriving sample.
 
-    Segments are cached under the samples they depend on (values, not
-    positions), so an interval built before a sample arrived is reused
-    after it whenever its samples are unchanged.
+    It reads the stream's buffer list, which grows and is pruned in place.
+    Segments are cached under the times of their window (first sample, the
+    interval's start, last sample): within one buffer's life a time tag
+    names one sample, and a window is the buffer's samples between its
+    ends, so an interval built before a sample arrived is reused after it
+    whenever its window is unchanged.
     """
 
-    __slots__ = ("_after", "_before", "_cache", "_method", "_opts", "_prev", "_rates", "_rows")
+    __slots__ = ("_cache", "_method", "_opts", "_rates", "_rows", "after", "before")
 
-    def __init__(self, stream, rows, prev_cache=None):
+    def __init__(self, stream, rows):
         self._rows = rows
         m = stream.method
         self._method = "hermite" if m == "polynomial" else m  # degree 3 on 2 samples: the cubic
         self._opts = {"timing": stream.timing} if m == "slerp" else {}
+        if m in _BASED:
+            self._opts["base"] = stream.base
         self._rates = stream._uses_rates()
-        self._before, self._after = _interp.window(self._method)
+        self.before, self.after = _interp.window(self._method)
         self._cache = {}
-        self._prev = prev_cache
+
+    def _build(self, rs, j):
+        w = [r[2] for r in rs] if self._rates else None
+        return build_segment(self._method, [r[0] for r in rs], [r[1] for r in rs], w, j, **self._opts)
+
+    def _store(self, key, seg):
+        cache = self._cache
+        if len(cache) > 16:  # drop the intervals the buffer no longer holds
+            first = self._rows[0][0]
+            for k in [k for k in cache if k[0] < first]:
+                del cache[k]
+        cache[key] = seg
 
     def segment(self, i):
         rows = self._rows
-        lo, hi = max(0, i - self._before), min(len(rows) - 1, i + 1 + self._after)
-        key = (i - lo, tuple(rows[lo : hi + 1]))
+        lo = i - self.before if i > self.before else 0
+        hi = i + 1 + self.after
+        if hi >= len(rows):
+            hi = len(rows) - 1
+        key = (rows[lo][0], rows[i][0], rows[hi][0])
         seg = self._cache.get(key)
         if seg is None:
-            seg = None if self._prev is None else self._prev.get(key)
-            if seg is None:
-                rs = rows[lo : hi + 1]
-                w = [r[2] for r in rs] if self._rates else None
-                seg = build_segment(
-                    self._method, [r[0] for r in rs], [r[1] for r in rs], w, i - lo, **self._opts
-                )
-            self._cache[key] = seg
+            seg = self._build(rows[lo : hi + 1], i - lo)
+            self._store(key, seg)
         return seg
+
+    def check_newest(self, row):
+        """Build the interval from the newest held sample to ``row`` and check it (ValueError).
+
+        Nothing is held when it fails; when it passes the segment is cached
+        for the buffer that ``row`` then extends.
+        """
+        rs = self._rows[-(self.before + 1) :]
+        rs.append(row)
+        j = len(rs) - 2
+        seg = self._build(rs, j)
+        _check_segment(seg, rs[j][0], row[0])
+        self._store((rs[0][0], rs[j][0], row[0]), seg)
+
+
+class _TableSegment:
+    """One table segment, held as the table's own arrays (no copy, no per-row objects).
+
+    ``segment(i)`` stands in for an Interpolator over the segment: interval
+    ``i`` is built from the rows of its window only, on floats
+    (:func:`~attitude_fmu.interpolation._segment.build_segment`, as the
+    stream's buffer) or, for the methods without a float builder, by an
+    Interpolator on the block of intervals around it and its windows
+    (:data:`_TableSegment.BLOCK` intervals): the same fit as on the whole
+    segment, each interval depending on its window's samples alone. The last
+    few built are kept.
+    """
+
+    #: Intervals per Interpolator block (methods without a float interval builder).
+    BLOCK = 64
+
+    __slots__ = (
+        "_cache",
+        "_float",
+        "_method",
+        "_opts",
+        "_stream",
+        "after",
+        "before",
+        "flip",
+        "n",
+        "q",
+        "t",
+        "t0",
+        "t1",
+        "w",
+        "w_rows",
+    )
+
+    def __init__(self, stream, t, q, w):
+        self.t, self.q, self.w_rows = t, q, w
+        self.w = w if w is not None and stream._uses_rates() else None  # what the method fits
+        self.n = int(t.size)
+        self.t0, self.t1 = float(t[0]), float(t[-1])
+        self.flip = None
+        self._stream = stream
+        m = stream.method
+        self._float = m != "propagate" and (
+            (m == "polynomial" and stream.window == 2 and self.w is not None)
+            or (m != "polynomial" and _interp.METHODS[m].build_on_floats)
+        )
+        self._method = "hermite" if m == "polynomial" else m
+        self._opts = {"timing": stream.timing} if m == "slerp" else {}
+        if m in _BASED:
+            self._opts["base"] = stream.base
+        if self._float:
+            self.before, self.after = _interp.window(self._method)
+        elif m != "propagate":
+            self.before, self.after = _interp.window(m, stream.degree, self.w is not None)
+        else:
+            self.before = self.after = 0
+        self._cache = {}
+
+    def set_signs(self, previous):
+        """Negate the rows whose dot with the previous row (signed) is < 0; ``previous``: the
+        signed last row of the segment before, or None."""
+        import numpy as np
+
+        q = self.q
+        d = np.einsum("ij,ij->i", q[1:], q[:-1])
+        # s_i = s_(i-1) sign(d_i), restarting at +1 where d_i == 0 (no flip there):
+        # the parity of the negative dots since the last restart
+        c = np.concatenate(([0], np.cumsum(d < 0.0)))
+        zero = np.concatenate(([False], d == 0.0))
+        restart = zero.copy()
+        restart[0] = True
+        base = np.maximum.accumulate(np.where(restart, c, 0))
+        flip = (c - base) % 2 == 1
+        if previous is not None and sum(a * b for a, b in zip(previous, q[0].tolist())) < 0.0:
+            flip ^= ~np.logical_or.accumulate(zero)  # the rows up to the first restart
+        self.flip = flip if flip.any() else None
+
+    def row(self, i):
+        """Row ``i`` as ``(t, q, w)`` floats (``w`` None without rates), sign-continuous."""
+        q = tuple(self.q[i].tolist())
+        if self.flip is not None and self.flip[i]:
+            q = (-q[0], -q[1], -q[2], -q[3])
+        w = None if self.w_rows is None else tuple(self.w_rows[i].tolist())
+        return float(self.t[i]), q, w
+
+    def index(self, x):
+        """First row index whose time is >= ``x`` (bisect_left)."""
+        import numpy as np
+
+        return int(np.searchsorted(self.t, x, "left"))
+
+    def segment(self, i):
+        seg = self._cache.get(i)
+        if seg is not None:
+            return seg
+        if len(self._cache) > 8:
+            self._cache.clear()
+        if self._float:
+            lo, hi = max(0, i - self.before), min(self.n - 1, i + 1 + self.after)
+            t = self.t[lo : hi + 1].tolist()
+            q = [tuple(r) for r in self.q[lo : hi + 1].tolist()]
+            w = None if self.w is None else [tuple(r) for r in self.w[lo : hi + 1].tolist()]
+            seg = build_segment(self._method, t, q, w, i - lo, **self._opts)
+            self._cache[i] = seg
+            return seg
+        b = i // self.BLOCK
+        key = ("block", b)
+        itp = self._cache.get(key)
+        lo = max(0, b * self.BLOCK - self.before)
+        if itp is None:
+            hi = min(self.n - 1, (b + 1) * self.BLOCK + self.after)
+            sl = slice(lo, hi + 1)
+            w = None if self.w is None else self.w[sl]
+            itp = self._stream._make_interpolator(None, arrays=(self.t[sl], self.q[sl], w))
+            self._cache[key] = itp
+        return itp.segment(i - lo)
