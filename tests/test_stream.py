@@ -503,3 +503,22 @@ def test_table_rows_are_made_sign_continuous():
             assert att_angle(np.array(qo), np.array(qp)) < 1e-12  # the signs change nothing
             if method == "hermite" and x < t[-1]:
                 assert att_angle(np.array(qo), spin_coning([x])[0][0]) < 1e-12  # two-sided: exact
+
+
+@pytest.mark.parametrize("method", INTERP)
+def test_table_intervals_are_the_whole_table_interpolators(method):
+    # each interval is built from its window's rows (polynomial of degree 7: an
+    # Interpolator per block of 64 intervals): the values of the Interpolator on
+    # the whole table, across the blocks' boundaries and at the ends
+    from attitude_fmu.interpolation import Interpolator
+
+    t, q, w = coning(150)
+    opts = {"degree": 7} if method == "polynomial" else {}
+    itp = Interpolator(t, q, w if method != "slerp" and method != "linear" else None, method, **opts)
+    s = SampleStream(method, table=AttitudeTable(t, q, w), **opts)
+    tq = np.sort(np.concatenate([np.linspace(0.0, t[-1], 997), t[60:70] + 1e-3, [t[-1]]]))
+    qi, wi = itp(tq)
+    out = [s.output(float(x)) for x in tq]
+    assert not any(o[2] for o in out)
+    assert att_angle(np.array([o[0] for o in out]), qi).max() < 1e-14
+    assert np.abs(np.array([o[1] for o in out]) - wi).max() < 1e-11

@@ -37,16 +37,24 @@ samples the method's window needs around the interval being output, so memory
 stays flat over any run length.
 
 Nothing held changes when a call fails: :meth:`SampleStream.add` refuses
-(ValueError) a sample with NaN/inf, a zero quaternion, a rate above
-:data:`MAX_RATE`, or an interval to it that does not evaluate to finite values,
-and :meth:`SampleStream.output` refuses (ValueError) a time whose output
-would not be finite (a torque or a jump that overflows the propagation) or
+(:class:`SampleError`, a ValueError naming the argument ``t``, ``q``, ``w``
+and the 0-based component, which an adapter renders with its own names) a
+sample with NaN/inf, a zero quaternion, a rate above :data:`MAX_RATE`, or an
+interval to it that does not evaluate to finite values, and
+:meth:`SampleStream.output` refuses (ValueError) a time whose output would not
+be finite (a torque or a jump that overflows the propagation) or
 would need more than :data:`MAX_SUBSTEPS` integration steps; the buffer and
 the plant state are then as they were.
 
 Everything per step works on Python floats (numpy costs ~100 us per call on
-4-element arrays); numpy runs only for tables and for polynomial of degree 5
-or more, once per arriving sample.
+4-element arrays); numpy runs only for polynomial of degree 5 or more (once
+per arriving sample, or per block of table intervals) and once over a table
+when it is loaded. A table is checked by the table model
+(:class:`~attitude_fmu.tables.AttitudeTable`) and held as its own arrays;
+its intervals are built from the rows of their windows when first output,
+so memory does not grow with the table beyond the arrays themselves.
+``bench/stream_step.py`` measures the stream's per-step cost against the
+method's own (interval builds and evaluations) in the same run.
 """
 
 from __future__ import annotations
@@ -257,9 +265,11 @@ class SampleStream:
     delay : float
         Output delay (s, >= 0): the output at time ``t`` is the attitude at
         ``t - delay``.
-    table : object with ``t`` (N,), ``q`` (N, 4) and ``w`` (N, 3) or None, optional
+    table : AttitudeTable, or an object with ``t`` (N,), ``q`` (N, 4) and ``w`` (N, 3) or None, optional
         Samples known in advance (e.g. :func:`attitude_fmu.tables.read_table`);
-        streamed samples continue after its last time.
+        streamed samples continue after its last time. Anything but an
+        :class:`~attitude_fmu.tables.AttitudeTable` is made one (its checks;
+        quaternions of any norm are normalized, as streamed samples are).
     start_time : float
         Time (s) at which ``q0``, ``w0`` hold.
 
