@@ -22,8 +22,9 @@ Usage::
                                           [--methods linear,slerp,hermite,polynomial,squad]
 
 Prints one line per method: us per step of the stream and of the anchor
-(best of the repeats), their difference (the stream's own cost) and its
-ratio to the anchor.
+(best of the repeats, run alternately), their difference (the stream's own
+cost) and its ratio to the anchor. On a loaded machine the difference is
+noisy: compare the ratios of several runs.
 """
 
 from __future__ import annotations
@@ -105,8 +106,10 @@ def main(argv=None):
     print("| method | stream us/step | anchor us/step | stream's own us/step | own / anchor |")
     print("|---|---|---|---|---|")
     for method in a.methods.split(","):
-        st = min(run_stream(method, ts, qs, ws, steps, a.step, period) for _ in range(a.repeat))
-        an = min(run_anchor(method, ts, qs, ws, steps, a.step, period) for _ in range(a.repeat))
+        st = an = float("inf")
+        for _ in range(a.repeat):  # interleaved: a load change hits both alike
+            st = min(st, run_stream(method, ts, qs, ws, steps, a.step, period))
+            an = min(an, run_anchor(method, ts, qs, ws, steps, a.step, period))
         st, an = st / steps * 1e6, an / steps * 1e6
         print(f"| {method} | {st:.2f} | {an:.2f} | {st - an:.2f} | {(st - an) / an:.2f} |")
     footer()
