@@ -52,6 +52,7 @@ from attitude_fmu.fmu_interface import (
     VARIABLES,
 )
 from attitude_fmu.fmu_interface import J as J_NAMES
+from attitude_fmu.interpolation import BASES
 from attitude_fmu.stream import METHODS, TIMINGS, SampleStream
 from attitude_fmu.tables import read_table
 
@@ -156,7 +157,10 @@ class Attitude(HardenedSlave):
         for sv in root.find("ModelVariables"):  # the registries' names in the descriptions
             d = sv.get("description", "")
             if "{" in d:
-                sv.set("description", d.format(methods=", ".join(METHODS), timings=", ".join(TIMINGS)))
+                sv.set(
+                    "description",
+                    d.format(methods=", ".join(METHODS), timings=", ".join(TIMINGS), bases=", ".join(BASES)),
+                )
         return root
 
     def _real_outputs(self):
@@ -244,6 +248,7 @@ class Attitude(HardenedSlave):
             stream = SampleStream(
                 p["method"],
                 timing=p["timing"],
+                base=p["base"],
                 degree=p["degree"],
                 inertia=None if tuple(J) == _UNIT_J else inertia,
                 q0=p["q0"],

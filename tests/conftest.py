@@ -38,14 +38,11 @@ def _stream_options(method, w, opts):
     kw = {}
     if method == "propagate":
         return None
-    from attitude_fmu.interpolation import BASE
     from attitude_fmu.interpolation._registry import _check_base
 
-    if (
-        _check_base(opts.pop("base", None), opts.pop("mean_rate", None)) != BASE
-        or opts.pop("normalize", True) is not True
-    ):
-        return None  # the stream's hermite/polynomial take the default base
+    kw["base"] = _check_base(opts.pop("base", None), opts.pop("mean_rate", None))
+    if opts.pop("normalize", True) is not True:
+        return None
     if "window" in opts:
         return None
     if method == "slerp":
@@ -72,9 +69,8 @@ def evaluate(path, t, q, w, method, t_query, **opts):
     """``(q, w)`` arrays of ``Interpolator(t, q, w, method, **opts)`` at ``t_query`` over ``path``.
 
     ``"stream"`` skips the test (pytest.skip) for variants the FMU's stream
-    does not offer (callable timings, a ``base`` other than the default,
-    ``normalize``/``window``
-    options, position-only polynomial). Attitudes may differ from another
+    does not offer (callable timings, ``normalize``/``window`` options,
+    position-only polynomial). Attitudes may differ from another
     path's by their overall sign (``q`` and ``-q``): compare them with a
     sign-invariant angle.
     """

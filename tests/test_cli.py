@@ -141,6 +141,24 @@ def test_interpolate_at_a_rate_follows_the_truth(tmp_path):
     assert tab.epoch.startswith("2026-12-12T05:00:00")
 
 
+def test_interpolate_base_option_is_the_library_base(tmp_path):
+    from attitude_fmu.interpolation import Interpolator
+
+    src = write_motion_aem(tmp_path / "m.aem")
+    table = read_table(src)
+    for base in ("verbatim", "two_sided"):
+        out = tmp_path / f"{base}.csv"
+        proc = run("interpolate", src, "--rate", 8, "--method", "hermite", "--base", base, "-o", out)
+        assert proc.returncode == 0, proc.stderr
+        tab = read_table(out)
+        ql, _ = Interpolator(table.t, table.q, table.w, "hermite", base=base)(tab.t)
+        assert np.max(angle_error(tab.q, ql)) < 1e-12, base
+    # (the two bases differ on this motion, so the option is seen)
+    assert np.max(angle_error(read_table(tmp_path / "verbatim.csv").q, tab.q)) > 1e-9
+    proc = run("interpolate", src, "--rate", 8, "--base", "spice", "-o", tmp_path / "x.csv")
+    assert proc.returncode == 2 and "invalid choice: 'spice'" in proc.stderr
+
+
 def test_interpolate_at_given_times_to_an_aem(tmp_path):
     src = write_motion_aem(tmp_path / "m.aem", rates=False)
     times = tmp_path / "times.txt"

@@ -166,6 +166,25 @@ def test_streamed_lookahead_matches_truth(fmu, samples, method):
     assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-15 * 4)
 
 
+@pytest.mark.parametrize("method", ["hermite", "polynomial"])
+def test_base_parameter_gives_the_library_base(fmu, samples, method):
+    """``base`` reaches every interval: the FMU equals the library's Interpolator with that base."""
+    from attitude_fmu.interpolation import BASES, Interpolator
+
+    t, q, w = samples
+    errors = {}
+    for base in BASES:
+        res = lookahead_run(fmu, samples, method, base=base)
+        tq = res["time"][1:]  # (the first output, at t = 0, is the first sample itself)
+        degree = {"degree": 3} if method == "polynomial" else {}  # the FMU's default degree
+        ql, wl = Interpolator(t, q, w, method, base=base, **degree)(tq)
+        assert att_angle(quats(res)[1:], ql).max() < 1e-12, base
+        assert np.abs(rates(res)[1:] - wl).max() < 1e-10, base
+        errors[base] = att_angle(quats(res), spin_coning(res["time"], spin=SPIN)[0]).max()
+    # the default is exact on spin plus coning, the verbatim (SPICE) form is not (7.6e-8 rad here)
+    assert errors["two_sided"] < 1e-12 and errors["verbatim"] > 1e-8
+
+
 def _right_limit(res, k_index, n=4):
     """Cubic extrapolation to time index k from the n outputs after it."""
     t = res["time"][k_index + 1 : k_index + 1 + n]
@@ -544,6 +563,11 @@ BAD_CASES = {
         False,
     ),
     "unknown_timing": ({"params": {"method": "slerp", "timing": "fast"}}, "Unknown `timing` 'fast'", False),
+    "unknown_base": (
+        {"params": {"base": "spice"}},
+        "Unknown `base` 'spice'; valid bases are: verbatim, mean_rate, two_sided, auto",
+        False,
+    ),
 }
 
 

@@ -5,7 +5,7 @@ Subcommands::
     attitude-fmu build [--dest DIR]                 build dist/Attitude.fmu
     attitude-fmu validate [FMU]                     fmpy validation + a readable summary
     attitude-fmu interpolate TABLE (--rate HZ | --times FILE) [--method M]
-                 [--degree N] [--timing F] -o OUT   resample a CSV/AEM table
+                 [--degree N] [--timing F] [--base B] -o OUT   resample a CSV/AEM table
     attitude-fmu simulate [--table T | --inputs CSV] [--method M] --stop S
                  --step DT -o OUT.csv               run the FMU under fmpy
     attitude-fmu plot RESULT.csv -o OUT.png         quaternion and rates vs time
@@ -30,8 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .interpolation import BASE, BASES, TIMINGS, needs_rates
 from .interpolation import METHODS as _METHODS
-from .interpolation import TIMINGS, needs_rates
 
 PROG = "attitude-fmu"
 DEFAULT_FMU = Path("dist") / "Attitude.fmu"
@@ -140,6 +140,8 @@ def _interpolate_options(args):
         opts["degree"] = args.degree
     if args.timing is not None:
         opts["timing"] = args.timing
+    if args.base is not None:
+        opts["base"] = args.base
     if args.inertia is not None:
         opts["inertia"] = _floats(args.inertia, "--inertia", (3, 9))
         if len(opts["inertia"]) == 9:
@@ -213,6 +215,11 @@ def _interpolate_times(args, opts) -> int:
 #: Samples kept from one block to the next when streaming: the windows of every
 #: method (polynomial degree d: d + 1 samples; squad: 2 on each side) fit in it.
 _OVERLAP = 64
+
+_BASE_HELP = (
+    f"base motion of hermite and polynomial with rates (default {BASE}: exact for constant "
+    "spin and torque-free coning; verbatim: SPICE's form; mean_rate: Orekit's)"
+)
 
 
 class _Resampler:
@@ -514,6 +521,8 @@ def cmd_simulate(args) -> int:
         params["degree"] = args.degree
     if args.timing is not None:
         params["timing"] = args.timing
+    if args.base is not None:
+        params["base"] = args.base
     if not (args.step > 0.0 and args.stop > 0.0):
         raise CommandError(f"--stop and --step must be positive, got {args.stop!r} and {args.step!r}")
     result = tools.simulate(
@@ -766,6 +775,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="slerp time function (rates: matches the sample rates)",
     )
+    p.add_argument("--base", choices=BASES, default=None, help=_BASE_HELP)
     p.add_argument(
         "--inertia",
         metavar="J",
@@ -810,6 +820,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--degree", type=int, default=None, help="polynomial degree")
     p.add_argument("--timing", choices=TIMINGS, default=None, help="slerp time function")
+    p.add_argument("--base", choices=BASES, default=None, help=_BASE_HELP)
     p.add_argument(
         "--param",
         action="append",

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 
+from .interpolation import BASE as _BASE
 from .interpolation import METHODS as _METHODS
 
 __all__ = [
@@ -69,6 +70,7 @@ W0 = tuple(f"w0[{i}]" for i in range(1, 4))
 PARAMETER_DEFAULTS = {
     "method": "hermite",
     "timing": "linear",
+    "base": _BASE,
     "degree": _METHODS["polynomial"].stream_degree,
     "table": "",
     "delay": 0.0,
@@ -95,6 +97,7 @@ LIBRARY_NAMES = {
     "w0": "w0[1..3]",
     "method": "method",
     "timing": "timing",
+    "base": "base",
     "degree": "degree",
     "delay": "delay",
     "table": "table",
@@ -189,6 +192,16 @@ def _variables():
             ("p", "timing", None),
             "Time function of slerp, one of: {timings}",
             start=d["timing"],
+        )
+    )
+    out.append(
+        _var(
+            "base",
+            "String",
+            "parameter",
+            ("p", "base", None),
+            "Base motion of hermite and polynomial with rates, one of: {bases}",
+            start=d["base"],
         )
     )
     out.append(
