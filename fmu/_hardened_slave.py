@@ -19,6 +19,13 @@ What it does for any model built on it (pythonfmu 0.7.0):
   per-step calls (setReal of the inputs, getReal of the Real outputs) take a
   fast path: the inputs are value references ``0 .. n-1`` and the Real
   outputs a contiguous block.
+- **Values through the C front.** Under the FMU's C front
+  (``fmu/shim/attitude_shim.c``, the Linux binary) the inputs live in the
+  front's per-instance buffer (``self._u`` is a ctypes view of it) and the
+  Real outputs are published there after every step: in step mode the front
+  answers fmi2SetReal of inputs and fmi2GetReal of the Real outputs itself,
+  without entering Python (see :class:`_Front`). Without the front (pythonfmu's
+  own binary, another platform) ``self._u`` is a list and every call comes here.
 - **The XML pythonfmu does not write.** UnitDefinitions with display units,
   ``unit``, ``quantity`` and ``displayUnit`` on Reals, NaN start values
   spelled as XML Schema wants (``NaN``), ModelStructure dependencies
@@ -170,6 +177,118 @@ class _NativeLogger:
         self._fn(self._env, self._name, level, category.encode("ascii"), text)
 
 
+class _FrontLayout(ctypes.Structure):
+    """The C front's per-instance buffer: ``Front`` of fmu/shim/attitude_shim.c."""
+
+    _fields_ = [
+        ("magic", ctypes.c_uint),
+        ("size", ctypes.c_uint),
+        ("n_u", ctypes.c_int),
+        ("y_first", ctypes.c_int),
+        ("n_y", ctypes.c_int),
+        ("watch", ctypes.c_int),
+        ("inputs_direct", ctypes.c_int),
+        ("outputs_valid", ctypes.c_int),
+        ("seen", ctypes.c_int),
+        ("spare", ctypes.c_int),
+        ("u", ctypes.c_double * 16),
+        ("y", ctypes.c_double * 8),
+    ]
+
+
+_FRONT_MAGIC = 0x31465441  # "ATF1"
+_FRONT_PENDING = "attitude_fmu_front_pending"
+# slots of the int fields in _Front.flags (n_u, y_first, n_y, watch, inputs_direct, ...)
+_F_WATCH, _F_DIRECT, _F_VALID, _F_SEEN = 3, 4, 5, 6
+
+
+class _Front:
+    """The C front's buffer of this instance: inputs ``u``, Real outputs ``y``, flags.
+
+    The front (fmu/shim/attitude_shim.c) hands out the buffer of the instance
+    it is instantiating (``attitude_fmu_front_pending``, while pythonfmu builds
+    the slave). ``flags[_F_DIRECT]``: the front may store fmi2SetReal of inputs
+    ``0 .. n_u-1`` itself (step mode only); ``flags[_F_VALID]``: ``y`` holds the
+    current Real outputs, which the front then serves; ``flags[_F_SEEN]``: a
+    direct set left the watched input holding a number (merged into
+    ``_watched`` before that flag is next read or written).
+    """
+
+    __slots__ = ("flags", "u", "y")
+
+    def __init__(self, addr, n_u, y_first, n_y):
+        layout = _FrontLayout.from_address(addr)
+        layout.n_u, layout.y_first, layout.n_y, layout.watch = n_u, y_first, n_y, -1
+        layout.inputs_direct = layout.outputs_valid = layout.seen = 0
+        self.flags = (ctypes.c_int * 8).from_address(addr + _FrontLayout.n_u.offset)
+        self.u = (ctypes.c_double * n_u).from_address(addr + _FrontLayout.u.offset)
+        self.y = (ctypes.c_double * n_y).from_address(addr + _FrontLayout.y.offset)
+
+    @classmethod
+    def attach(cls, resources, model, n_u, y_first, n_y):
+        """The buffer the front made for the instance being instantiated, or None.
+
+        Looked up in the loaded binary of this FMU (``binaries/linux64/<model>.so``
+        beside the resources, else any loaded ``<model>.so``), opened with
+        RTLD_NOLOAD: nothing is loaded, and a binary without the front (pythonfmu's
+        own) has no such function.
+        """
+        try:
+            if not sys.platform.startswith("linux") or ctypes.sizeof(ctypes.c_void_p) != 8:
+                return None
+            if not resources or not 0 < n_u <= 16 or not 0 < n_y <= 8:
+                return None
+            name = f"{model}.so"
+            beside = os.path.join(os.path.dirname(os.path.realpath(resources)), "binaries", "linux64", name)
+            addr = _pending_front(beside)
+            if not addr:
+                for path in _loaded_libraries("/" + name):
+                    addr = _pending_front(path)
+                    if addr:
+                        break
+            if not addr:
+                return None
+            head = (ctypes.c_uint * 2).from_address(addr)
+            if head[0] != _FRONT_MAGIC or head[1] != ctypes.sizeof(_FrontLayout):
+                return None
+            return cls(addr, n_u, y_first, n_y)
+        except Exception:
+            return None
+
+
+def _pending_front(path):
+    """``attitude_fmu_front_pending()`` of the loaded library ``path`` (0: none)."""
+    import _ctypes
+
+    try:
+        handle = _ctypes.dlopen(path, os.RTLD_NOLOAD | os.RTLD_LAZY)
+    except OSError:
+        return 0  # not loaded
+    try:
+        fn = ctypes.CFUNCTYPE(ctypes.c_void_p)(_ctypes.dlsym(handle, _FRONT_PENDING))
+        return fn() or 0
+    except OSError:
+        return 0  # no front in it
+    finally:
+        _ctypes.dlclose(handle)
+
+
+def _loaded_libraries(suffix):
+    """Paths of the libraries mapped into this process whose names end with ``suffix``."""
+    out = []
+    try:
+        with open("/proc/self/maps", "rb") as f:
+            for line in f:
+                path = line.rstrip(b"\n").split(None, 5)[-1]
+                if path.endswith(os.fsencode(suffix)):
+                    p = os.fsdecode(path)
+                    if p not in out:
+                        out.append(p)
+    except OSError:
+        pass
+    return out
+
+
 class HardenedSlave(Fmi2Slave):
     """FMI 2.0 co-simulation slave base: states, guarded get/set, XML, JSON state, logging.
 
@@ -209,6 +328,7 @@ class HardenedSlave(Fmi2Slave):
         self._watched = False  # it has been set to a number since instantiation
         self._specs = ()
         self._initial_dependencies = ()
+        self._front = None  # the C front's buffer (_Front), when there is one
 
     # ------------------------------------------------------------ variables
     def _declare_variables(self, specs, getter, setter):
@@ -220,6 +340,8 @@ class HardenedSlave(Fmi2Slave):
         contiguous block (the fast paths of :meth:`set_real`, :meth:`get_real`).
         The pythonfmu variables are registered only when first needed (the XML,
         a value reference off the fast paths): instantiation stays cheap.
+        ``self._u`` (the input slots, start values) must be set before: under the
+        C front it is then replaced by a view of the front's buffer holding them.
         """
         self._specs = specs
         self._accessors = (getter, setter)
@@ -236,6 +358,14 @@ class HardenedSlave(Fmi2Slave):
         self._all_inputs = list(range(self._n_inputs))
         self._y_first = out[0] if out else 0
         self._all_outputs = list(out)
+        front = _Front.attach(self.resources, type(self).__name__, self._n_inputs, self._y_first, len(out))
+        if front is not None:
+            try:
+                front.u[:] = self._u  # the start values; from now on the inputs live there
+                self._u = front.u
+                self._front = front
+            except Exception:
+                pass
 
     def _vars(self):
         """pythonfmu's variables (``self.vars``), registered on first use."""
@@ -394,6 +524,38 @@ class HardenedSlave(Fmi2Slave):
             self._error(msg)
         return False
 
+    # ------------------------------------------------------------ the C front
+    def _front_mode(self):
+        """Tell the C front what it may serve in the FMI state the slave is now in.
+
+        Step mode: inputs set directly, and the Real outputs (published now).
+        Any other state: nothing (every call comes to Python).
+        """
+        front = self._front
+        if front is None:
+            return
+        try:
+            flags = front.flags
+            k = self._watch_slot
+            flags[_F_WATCH] = -1 if k is None else k
+            if self._phase == "step":
+                front.y[:] = self._real_outputs()
+                flags[_F_VALID] = 1
+                flags[_F_DIRECT] = 1
+            else:
+                flags[_F_DIRECT] = 0
+                flags[_F_VALID] = 0
+        except Exception:
+            pass
+
+    def _front_seen(self):
+        """Merge the front's record of direct sets into ``_watched`` (before it is read
+        or written): set_real would have set it then."""
+        front = self._front
+        if front is not None and front.flags[_F_SEEN]:
+            front.flags[_F_SEEN] = 0
+            self._watched = True
+
     # ------------------------------------------------------------ life cycle
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         try:
@@ -419,6 +581,7 @@ class HardenedSlave(Fmi2Slave):
                 return
             self._phase = "init"
             self._dirty = True
+            self._front_mode()
         except Exception:
             pass
 
@@ -443,6 +606,7 @@ class HardenedSlave(Fmi2Slave):
         except Exception as exc:
             self._error(f"initialization: {type(exc).__name__}: {exc}")
         self._last_refusal = None  # the first refused step says why again
+        self._front_mode()
 
     def terminate(self):
         try:
@@ -452,17 +616,20 @@ class HardenedSlave(Fmi2Slave):
                     f"initialization); nothing to terminate."
                 )
             self._phase = "terminated"
+            self._front_mode()
         except Exception:
             pass
 
     def reset(self):
         # (pythonfmu 0.7.0 answers fmi2Reset with a new instance; kept for others)
         try:
+            self._front_seen()
             self._phase = "instantiated"
             self._failed = None
             self._last_refusal = None
             self._dirty = True
             self._reset()
+            self._front_mode()
         except Exception:
             pass
 
@@ -513,6 +680,23 @@ class HardenedSlave(Fmi2Slave):
         return None
 
     def do_step(self, current_time, step_size):
+        front = self._front
+        if front is None:
+            return self._do_step(current_time, step_size)
+        flags = front.flags
+        if flags[_F_SEEN]:  # (_front_seen inline: the per-step path)
+            flags[_F_SEEN] = 0
+            self._watched = True
+        ok = self._do_step(current_time, step_size)
+        if self._phase == "step":
+            try:  # publish the outputs for the front's fmi2GetReal (whatever the step did)
+                front.y[:] = self._real_outputs()
+                flags[_F_VALID] = 1
+            except Exception:
+                pass
+        return ok
+
+    def _do_step(self, current_time, step_size):
         try:
             why = self._check_step(current_time, step_size)
             if why is not None:
@@ -617,7 +801,10 @@ class HardenedSlave(Fmi2Slave):
                 return list(self._real_outputs())
             y = self._real_outputs()
             first = self._y_first
-            return [y[vr - first] for vr in vrs]
+            last = first + len(y)
+            if all(vr.__class__ is int and first <= vr < last for vr in vrs):
+                return [y[vr - first] for vr in vrs]
+            return self._safe_get("Real", vrs)  # inputs, parameters (or a wrong reference)
         except Exception:
             return self._safe_get("Real", vrs)
 
@@ -660,6 +847,7 @@ class HardenedSlave(Fmi2Slave):
 
     def _get_fmu_state(self):
         try:
+            self._front_seen()
             return {"schema": self.STATE_SCHEMA, "base": self._base_state(), "model": self._model_state()}
         except Exception as exc:
             self._error(f"get FMU state: {type(exc).__name__}: {exc}")
@@ -667,6 +855,13 @@ class HardenedSlave(Fmi2Slave):
 
     def _set_fmu_state(self, state):
         """Restore a state of :meth:`_get_fmu_state`: all of it, or (bad state) none of it."""
+        self._front_seen()
+        try:
+            self._restore_fmu_state(state)
+        finally:
+            self._front_mode()
+
+    def _restore_fmu_state(self, state):
         try:
             if not state or not isinstance(state, dict):
                 self._error("set FMU state: empty or unreadable state ignored; nothing changed.")

@@ -15,7 +15,10 @@
  *  - refuses fmi2SetString values that are not UTF-8 (pythonfmu would return
  *    fmi2Fatal) with fmi2Error and a logged message, and NULL arrays;
  *  - fails fmi2Instantiate with a logged message, never a crash, when Python or
- *    the resources cannot be found.
+ *    the resources cannot be found;
+ *  - serves the per-step value transport itself (see "Value transport" below):
+ *    fmi2SetReal of hot inputs in step mode and fmi2GetReal of the Real outputs
+ *    after the slave published them never enter Python.
  * No Python header is needed: the few Python functions used are looked up with
  * dlsym. Build: gcc -shared -fPIC -O2 -o Attitude.so attitude_shim.c -ldl -lpthread
  * (fmu_tools.build_fmu does it).
@@ -124,9 +127,45 @@ static struct {
 static pthread_mutex_t load_lock = PTHREAD_MUTEX_INITIALIZER;
 static int loaded = 0;
 
+/* ------------------------------------------------------------ value transport
+ * Each instance owns a Front, shared with its Python slave (fmu/_hardened_slave.py).
+ * While pythonfmu's fmi2Instantiate (or fmi2Reset, which builds a new slave) runs,
+ * attitude_fmu_front_pending() returns the Front of the instance being made; the
+ * slave's __init__ calls it through ctypes, checks magic and size, writes its
+ * layout (n_u, y_first, n_y, watch) and keeps u as its input storage. The slave
+ * then owns the flags:
+ *  - inputs_direct: set while the slave is in step mode (after
+ *    fmi2ExitInitializationMode). An fmi2SetReal whose value references all are
+ *    hot inputs (0 .. n_u-1) is then stored in u here, without Python; when the
+ *    watched slot then holds a number (not NaN), seen is set, which the slave
+ *    merges into its own flag before it next needs it.
+ *  - outputs_valid: the slave wrote y (the Real outputs y_first .. y_first+n_y-1)
+ *    after its current state. An fmi2GetReal of those only is then served from y.
+ * The front clears outputs_valid before forwarding any call but the value getters
+ * (a getter changes no output in step mode; outside it the slave never sets the
+ * flag). Without a slave that attaches (another slave script), both flags stay 0
+ * and every call is forwarded. One thread at a time calls an instance (FMI 2.0),
+ * and the slave touches its Front only inside forwarded calls: no locking. */
+#define FRONT_MAGIC 0x31465441u /* "ATF1" little-endian */
+#define FRONT_NU 16
+#define FRONT_NY 8
+typedef struct {
+    unsigned int magic, size;
+    int n_u, y_first, n_y, watch; /* the slave's layout (watch < 0: none) */
+    int inputs_direct, outputs_valid, seen, spare;
+    double u[FRONT_NU];
+    double y[FRONT_NY];
+} Front;
+
+static __thread Front *pending_front = NULL;
+
+/* The Front of the instance this thread is instantiating (or resetting), or NULL. */
+EXPORT void *attitude_fmu_front_pending(void) { return pending_front; }
+
 /* An instance: pythonfmu's component and what the front needs to log. */
 typedef struct {
     fmi2Component c;
+    Front front;
     const fmi2CallbackFunctions *cb;
     char name[256];
     char link_dir[64]; /* temporary directory of the resources symlink, or "" */
@@ -477,8 +516,13 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
         }
         given = link;
     }
+    inst->front.magic = FRONT_MAGIC;
+    inst->front.size = (unsigned int)sizeof(Front);
+    inst->front.watch = -1;
+    pending_front = &inst->front;
     inst->c = real.fmi2Instantiate(instanceName, fmuType, fmuGUID, given, functions, visible,
                                    loggingOn);
+    pending_front = NULL;
     if (inst->c == NULL) {
         if (inst->link_dir[0]) {
             unlink(link);
@@ -522,15 +566,83 @@ EXPORT fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], 
             return fmi2Error;
         }
     }
+    inst->front.outputs_valid = 0;
     return real.fmi2SetString(inst->c, vr, nvr, value);
 }
 
-/* Every other call: unwrap the instance and forward. */
+/* The per-step calls: served from the instance's Front when the slave allows it. */
+EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                              const fmi2Real value[]) {
+    Instance *inst = c;
+    if (inst == NULL) return fmi2Error;
+    Front *f = &inst->front;
+    if (f->inputs_direct && (nvr == 0 || (vr != NULL && value != NULL))) {
+        const fmi2ValueReference n_u = (fmi2ValueReference)f->n_u;
+        size_t i = 0;
+        while (i < nvr && vr[i] < n_u) i++;
+        if (i == nvr) { /* hot inputs only: stored here, in order (a repeated one: the last) */
+            for (i = 0; i < nvr; i++) f->u[vr[i]] = value[i];
+            if (f->watch >= 0 && f->u[f->watch] == f->u[f->watch]) f->seen = 1;
+            return fmi2OK;
+        }
+    }
+    f->outputs_valid = 0;
+    return real.fmi2SetReal(inst->c, vr, nvr, value);
+}
+
+EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                              fmi2Real value[]) {
+    Instance *inst = c;
+    if (inst == NULL) return fmi2Error;
+    const Front *f = &inst->front;
+    if (f->outputs_valid && (nvr == 0 || (vr != NULL && value != NULL))) {
+        const fmi2ValueReference first = (fmi2ValueReference)f->y_first;
+        const fmi2ValueReference n_y = (fmi2ValueReference)f->n_y;
+        size_t i = 0;
+        while (i < nvr && vr[i] - first < n_y) i++; /* (unsigned: below first wraps) */
+        if (i == nvr) {
+            for (i = 0; i < nvr; i++) value[i] = f->y[vr[i] - first];
+            return fmi2OK;
+        }
+    }
+    /* (a getter changes no output in step mode: outputs_valid stands) */
+    return real.fmi2GetReal(inst->c, vr, nvr, value);
+}
+
+EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior) {
+    Instance *inst = c;
+    if (inst == NULL) return fmi2Error;
+    inst->front.outputs_valid = 0; /* the slave publishes y again at the end of the step */
+    return real.fmi2DoStep(inst->c, t, h, noSetPrior);
+}
+
+EXPORT fmi2Status fmi2Reset(fmi2Component c) {
+    Instance *inst = c;
+    if (inst == NULL) return fmi2Error;
+    Front *f = &inst->front;
+    f->inputs_direct = 0;
+    f->outputs_valid = 0;
+    f->seen = 0;
+    /* pythonfmu 0.7.0 answers fmi2Reset with a new slave: it attaches to this Front */
+    pending_front = f;
+    fmi2Status status = real.fmi2Reset(inst->c);
+    pending_front = NULL;
+    return status;
+}
+
+/* Every other call: unwrap the instance and forward. Any call but a value getter
+ * may change the outputs: the slave's published y no longer counts. */
 #define C (((Instance *)c)->c)
-#define FORWARD(ret, name, params, args)            \
-    EXPORT ret name params {                        \
-        if (c == NULL) return fmi2Error;            \
-        return real.name args;                      \
+#define FORWARD(ret, name, params, args)                 \
+    EXPORT ret name params {                             \
+        if (c == NULL) return fmi2Error;                 \
+        ((Instance *)c)->front.outputs_valid = 0;        \
+        return real.name args;                           \
+    }
+#define FORWARD_GETTER(ret, name, params, args)          \
+    EXPORT ret name params {                             \
+        if (c == NULL) return fmi2Error;                 \
+        return real.name args;                           \
     }
 FORWARD(fmi2Status, fmi2SetDebugLogging,
         (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]), (C, on, n, cat))
@@ -541,20 +653,14 @@ FORWARD(fmi2Status, fmi2SetupExperiment,
 FORWARD(fmi2Status, fmi2EnterInitializationMode, (fmi2Component c), (C))
 FORWARD(fmi2Status, fmi2ExitInitializationMode, (fmi2Component c), (C))
 FORWARD(fmi2Status, fmi2Terminate, (fmi2Component c), (C))
-FORWARD(fmi2Status, fmi2Reset, (fmi2Component c), (C))
-FORWARD(fmi2Status, fmi2GetReal,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (C, vr, n, v))
-FORWARD(fmi2Status, fmi2GetInteger,
+FORWARD_GETTER(fmi2Status, fmi2GetInteger,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]),
         (C, vr, n, v))
-FORWARD(fmi2Status, fmi2GetBoolean,
+FORWARD_GETTER(fmi2Status, fmi2GetBoolean,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]),
         (C, vr, n, v))
-FORWARD(fmi2Status, fmi2GetString,
+FORWARD_GETTER(fmi2Status, fmi2GetString,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]),
-        (C, vr, n, v))
-FORWARD(fmi2Status, fmi2SetReal,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]),
         (C, vr, n, v))
 FORWARD(fmi2Status, fmi2SetInteger,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]),
@@ -583,8 +689,6 @@ FORWARD(fmi2Status, fmi2GetRealOutputDerivatives,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[],
          fmi2Real v[]),
         (C, vr, n, order, v))
-FORWARD(fmi2Status, fmi2DoStep,
-        (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior), (C, t, h, noSetPrior))
 FORWARD(fmi2Status, fmi2CancelStep, (fmi2Component c), (C))
 FORWARD(fmi2Status, fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v),
         (C, k, v))
@@ -596,5 +700,6 @@ FORWARD(fmi2Status, fmi2GetBooleanStatus,
         (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v), (C, k, v))
 FORWARD(fmi2Status, fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String *v),
         (C, k, v))
+#undef FORWARD_GETTER
 #undef FORWARD
 #undef C
