@@ -193,6 +193,7 @@ class _FrontLayout(ctypes.Structure):
         ("spare", ctypes.c_int),
         ("u", ctypes.c_double * 16),
         ("y", ctypes.c_double * 8),
+        ("served", ctypes.c_ulonglong * 2),
     ]
 
 

@@ -10,6 +10,8 @@
  *   sget K | sset K | sfree K fmi2Get/Set/FreeFMUstate, slot K
  *   ser K                     serialize slot K into buffer K
  *   deser K L                 deserialize buffer K into slot L
+ *   served                    the C front's counts of fmi2SetReal, fmi2GetReal calls it
+ *                             served itself (attitude_fmu_front_served; -1 without it)
  * Messages of the logger callback go to stderr.
  */
 #include <dlfcn.h>
@@ -90,6 +92,7 @@ int main(int argc, char **argv) {
     int (*deserialize)(fmi2Component, const char *, size_t, fmi2FMUstate *) =
         sym("fmi2DeSerializeFMUstate");
 
+    int (*served)(fmi2Component, unsigned long long *) = dlsym(lib, "attitude_fmu_front_served");
     Callbacks cb = {logger, calloc, free, NULL, NULL};
     fmi2Component inst[8] = {0};
     fmi2FMUstate slot[8] = {0};
@@ -138,7 +141,14 @@ int main(int argc, char **argv) {
             status |= serialize(c, slot[k], buf[k], buf_size[k]);
         } else if (!strcmp(cmd, "deser") && sscanf(p, "%d %d", &k, &l) == 2)
             status = deserialize(c, buf[k], buf_size[k], &slot[l]);
-        else {
+        else if (!strcmp(cmd, "served")) {
+            unsigned long long counts[2] = {0, 0};
+            status = served == NULL ? -1 : served(c, counts);
+            if (status == 0) printf("0 %llu %llu\n", counts[0], counts[1]);
+            else printf("-1\n");
+            fflush(stdout);
+            continue;
+        } else {
             fprintf(stderr, "unknown command: %s", line);
             return 3;
         }

@@ -209,11 +209,14 @@ def main_script():
     at["reset_init_out"] = s.get(0, OUT)
     s(0, "exit")
     u = _inputs(1)
+    served = s(0, "served")
     s.set(0, INPUTS, u)
     at["reset_in"] = s.get(0, INPUTS)
     at["reset_step"] = s(0, "step", 0.0, H)
     at["reset_out"] = s.get(0, OUT)
+    at["served_reset"] = (served, s(0, "served"))  # the new slave attached to the front
     at["other_last"] = s.get(1, OUT)
+    at["served"] = [s(i, "served") for i in (0, 1)]
     # the same calls on a new instance
     s(2, "inst")
     s(2, "setup", 0.0)
@@ -250,6 +253,7 @@ def watch_script():
     at["nan_after_finite"] = s(0, "step", 2 * H, H)
     at["counts"] = s(0, "geti", 3, *COUNTS)
     s(0, "sget", 0)  # (the state records that a time tag was seen)
+    at["served"] = [s(0, "served")]
     s(0, "free")
     return s, at
 
@@ -311,6 +315,13 @@ for line in open(lines).read().splitlines():
         st = d.fmi2SerializedFMUstateSize(c, state[a[0]], ctypes.byref(size))
         buf[a[0]] = ctypes.create_string_buffer(size.value)
         st |= d.fmi2SerializeFMUstate(c, state[a[0]], buf[a[0]], size.value)
+    elif cmd == "served":
+        counts = (ctypes.c_ulonglong * 2)()
+        fn = getattr(d, "attitude_fmu_front_served", None)
+        if fn is not None:
+            fn.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_ulonglong)]
+        st = -1 if fn is None else fn(c, counts)
+        vals = [int(x) for x in counts] if st == 0 else None
     elif cmd == "deser":
         state[a[1]] = ctypes.c_void_p()
         st = d.fmi2DeSerializeFMUstate(c, buf[a[0]], len(buf[a[0]]), ctypes.byref(state[a[1]]))
@@ -360,14 +371,17 @@ def _run_c(script_host, unzipped, script):
         status, *vals = row.split()
         cmd = line.split()[1]
         conv = float if cmd == "get" else int
-        out.append([int(status), [conv(v) for v in vals] if cmd in ("get", "geti") else None])
+        has = cmd in ("get", "geti") or (cmd == "served" and status == "0")
+        out.append([int(status), [conv(v) for v in vals] if has else None])
     return out
 
 
-def _same(a, b):
-    """Equal results, to the bit (a NaN equals a NaN)."""
-    assert len(a) == len(b)
+def _same(a, b, script):
+    """Equal results, to the bit (a NaN equals a NaN); the front's counts aside."""
+    assert len(a) == len(b) == len(script.lines)
     for k, (ra, rb) in enumerate(zip(a, b)):
+        if script.lines[k].split()[1] == "served":
+            continue
         assert ra[0] == rb[0], (k, ra, rb)
         va, vb = ra[1], rb[1]
         assert (va is None) == (vb is None), (k, ra, rb)
@@ -394,22 +408,33 @@ def runs(fmu, unzipped, script_host, tmp_path_factory):
 
 
 # ====================================================================== the tests
-def test_the_front_serves_fmpy_and_pythonfmus_binary_does_not(runs):
-    """The comparison is not vacuous: under Attitude.so every slave uses the front's buffer,
-    under pythonfmu's own binary none does (it has no front: the slave's fallback)."""
+def test_the_front_serves_fmpy_and_a_c_host_and_pythonfmus_binary_does_not(runs):
+    """The comparison is not vacuous: under Attitude.so every slave uses the front's buffer
+    and the front served setReal and getReal calls itself (in fmpy and in the C host),
+    under pythonfmu's own binary no slave does (it has no front: the slave's fallback)."""
     for name in ("main", "watch"):
         r = runs[name]
         marks = [row[2] for row in r["front_full"] if len(row) > 2]
         assert marks and all(m and all(m) for m in marks), marks
         marks = [row[2] for row in r["python_full"] if len(row) > 2]
         assert marks and all(m and not any(m) for m in marks), marks
+        for host in ("front", "c"):
+            for k in r["at"]["served"]:
+                status, (sets, gets) = r[host][k]
+                assert status == 0 and sets > 0, (name, host, r[host][k])
+                if name == "main":
+                    assert gets > 0, (name, host, r[host][k])
+        assert all(r["python"][k][0] == -1 for k in r["at"]["served"])
+    for host in ("front", "c"):
+        before, after = (runs["main"][host][k][1] for k in runs["main"]["at"]["served_reset"])
+        assert [a - b for a, b in zip(after, before)] == [1, 1], host
 
 
 @pytest.mark.parametrize("name", ["main", "watch"])
 def test_every_result_is_the_same_through_the_front_in_fmpy_and_in_a_c_host_as_through_python(runs, name):
     r = runs[name]
-    _same(r["front"], r["python"])
-    _same(r["c"], r["python"])
+    _same(r["front"], r["python"], r["script"])
+    _same(r["c"], r["python"], r["script"])
 
 
 def _vals(res, k):

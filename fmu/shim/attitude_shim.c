@@ -155,6 +155,7 @@ typedef struct {
     int inputs_direct, outputs_valid, seen, spare;
     double u[FRONT_NU];
     double y[FRONT_NY];
+    unsigned long long served[2]; /* fmi2SetReal, fmi2GetReal calls served here */
 } Front;
 
 static __thread Front *pending_front = NULL;
@@ -162,7 +163,7 @@ static __thread Front *pending_front = NULL;
 /* The Front of the instance this thread is instantiating (or resetting), or NULL. */
 EXPORT void *attitude_fmu_front_pending(void) { return pending_front; }
 
-/* An instance: pythonfmu's component and what the front needs to log. */
+/* An instance: pythonfmu's component, its Front and what the front needs to log. */
 typedef struct {
     fmi2Component c;
     Front front;
@@ -583,6 +584,7 @@ EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], si
         if (i == nvr) { /* hot inputs only: stored here, in order (a repeated one: the last) */
             for (i = 0; i < nvr; i++) f->u[vr[i]] = value[i];
             if (f->watch >= 0 && f->u[f->watch] == f->u[f->watch]) f->seen = 1;
+            f->served[0]++;
             return fmi2OK;
         }
     }
@@ -594,7 +596,7 @@ EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], si
                               fmi2Real value[]) {
     Instance *inst = c;
     if (inst == NULL) return fmi2Error;
-    const Front *f = &inst->front;
+    Front *f = &inst->front;
     if (f->outputs_valid && (nvr == 0 || (vr != NULL && value != NULL))) {
         const fmi2ValueReference first = (fmi2ValueReference)f->y_first;
         const fmi2ValueReference n_y = (fmi2ValueReference)f->n_y;
@@ -602,11 +604,21 @@ EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], si
         while (i < nvr && vr[i] - first < n_y) i++; /* (unsigned: below first wraps) */
         if (i == nvr) {
             for (i = 0; i < nvr; i++) value[i] = f->y[vr[i] - first];
+            f->served[1]++;
             return fmi2OK;
         }
     }
     /* (a getter changes no output in step mode: outputs_valid stands) */
     return real.fmi2GetReal(inst->c, vr, nvr, value);
+}
+
+/* How many fmi2SetReal and fmi2GetReal calls of instance c the front served itself
+ * (a diagnostic: the tests check that the front is in use). */
+EXPORT int attitude_fmu_front_served(fmi2Component c, unsigned long long counts[2]) {
+    if (c == NULL || counts == NULL) return -1;
+    counts[0] = ((Instance *)c)->front.served[0];
+    counts[1] = ((Instance *)c)->front.served[1];
+    return 0;
 }
 
 EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior) {
