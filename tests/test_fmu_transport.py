@@ -452,7 +452,8 @@ def test_the_results_are_what_fmi_says(runs, host):
     # Initialization Mode: the outputs follow q0, w0, then the sample set there
     q0w0 = [0.0, math.sin(a / 2), 0.0, math.cos(a / 2), 0.0, 0.0, 0.25]
     assert max(abs(x - y) for x, y in zip(_vals(res, at["init_preview"]), q0w0)) < 1e-15
-    assert _vals(res, at["delay"]) == [0.0]
+    assert _vals(res, at["delay"]) == [0.0]  # parameters read back (not an output)
+    assert _vals(res, at["params"]) == q0w0
     first = _inputs(0, (0.0, 0.0, 0.1))
     assert _vals(res, at["init_inputs"]) == first
     init = _vals(res, at["init_sample"])
