@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from attitude_fmu.fmu_tools import build_fmu, sample_inputs, simulate, spin_coning
+from attitude_fmu.testing import angle_error
 
 ROOT = Path(__file__).resolve().parents[1]
 PERIOD = 0.2  # s, sample period (5 Hz)
@@ -125,7 +126,7 @@ def main(argv=None):
     fig.savefig(png_path, dpi=120)
 
     qa = np.stack([runs["lookahead"][f"q[{i}]"] for i in range(1, 5)], axis=-1)
-    err = 2 * np.arccos(np.clip(np.abs(np.sum(qa * qt, axis=-1)), 0, 1))
+    err = angle_error(qa, qt)
     print(
         f"{csv_path}\n{png_path}\nhermite one sample ahead: max attitude error "
         f"{err.max():.2e} rad against the analytic motion"

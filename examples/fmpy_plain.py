@@ -101,8 +101,10 @@ def main():
     q = np.stack([res[f"q[{i}]"] for i in range(1, 5)], axis=-1)
     w = np.stack([res[f"w[{i}]"] for i in range(1, 4)], axis=-1)
     truth = exact(res["time"])
-    # sign-invariant rotation angle between the FMU's attitude and the exact one
-    angle = 2.0 * np.arccos(np.clip(np.abs(np.sum(q * truth, axis=-1)), 0.0, 1.0))
+    # sign-invariant rotation angle between the FMU's attitude and the exact one:
+    # |q - t| = 2 sin(angle/4), |q + t| = 2 cos(angle/4) (stable at every angle, unlike arccos)
+    minus, plus = np.linalg.norm(q - truth, axis=-1), np.linalg.norm(q + truth, axis=-1)
+    angle = 4.0 * np.arctan2(np.minimum(minus, plus), np.maximum(minus, plus))
     print(
         f"{len(res)} steps to t = {res['time'][-1]} s; attitude error max {angle.max():.2e} rad, "
         f"rate error max {np.abs(w - W).max():.2e} rad/s; extrapolating at any step: "

@@ -402,8 +402,15 @@ def runs(fmu, unzipped, script_host, tmp_path_factory):
         front, front_full = _run_fmpy(unzipped, "Attitude", script, tmp, name + "_front")
         python, python_full = _run_fmpy(unzipped, "Attitude_pythonfmu", script, tmp, name + "_python")
         c = _run_c(script_host, unzipped, script)
-        out[name] = {"at": at, "front": front, "front_full": front_full, "python": python,
-                     "python_full": python_full, "c": c, "script": script}
+        out[name] = {
+            "at": at,
+            "front": front,
+            "front_full": front_full,
+            "python": python,
+            "python_full": python_full,
+            "c": c,
+            "script": script,
+        }
     return out
 
 

@@ -728,7 +728,7 @@ def validate_fmu(path) -> list[str]:
 
 
 # the analytic truth lives in attitude_fmu.testing (re-exported for old callers)
-from .testing import spin_coning  # noqa: E402, F401
+from .testing import angle_error, spin_coning  # noqa: E402, F401
 
 
 def sample_inputs(t, q, w=None, *, ahead=1, start=None, torque=None):
@@ -1027,7 +1027,7 @@ def write_reference(dest, fmu_path) -> list[Path]:
     res = simulate(fmu_path, inputs=inputs, stop=r["stop"], step=r["step"], start=r["start"], progress=False)
     qt, _ = spin_coning(res["time"])
     qr = np.stack([res[f"q[{i}]"] for i in range(1, 5)], axis=-1)
-    err = 2.0 * np.arccos(np.clip(np.abs(np.sum(qr * qt, axis=-1)), 0.0, 1.0))
+    err = angle_error(qr, qt)
     if not err.max() < 1e-4:  # hermite at 10 Hz: ~1e-7; the first step propagates: ~1e-5
         raise RuntimeError(f"the reference run is {err.max():.3g} rad off the analytic motion")
     ref = np.zeros(res.shape, dtype=[("time", float)] + [(n, float) for n in OUTPUTS[:7]])
