@@ -110,12 +110,13 @@ def two_sided_interval(qa, qb, phi, T, wa, wb, ops):
     d = S.qmul(S.qconj(qa), qb)
     W0 = (T * wa[0], T * wa[1], T * wa[2])
     W1 = (T * wb[0], T * wb[1], T * wb[2])
-    x, y, _, flip, verb = TS.choose(d, W0, W1, phi, ops)
+    x, y, _, flip, verb, f1, v1 = TS._choose(d, W0, W1, phi, ops)
     sg = ops.select(flip, -1.0, 1.0)
     qb = (sg * qb[0], sg * qb[1], sg * qb[2], sg * qb[3])
     A = tuple(ops.select(verb, o, a) for o, a in zip(_ONE, qa))
-    r0, d0 = TS.residual_nodes(A, x, y, 0.0 * T, qa, W0, ops)
-    r1, d1 = TS.residual_nodes(A, x, y, 1.0 + 0.0 * T, qb, W1, ops)
+    # at u = 0 the base is 1 and its rate x + y; at u = 1 the solver's
+    r0, d0 = TS.residual_at(_ONE, (x[0] + y[0], x[1] + y[1], x[2] + y[2]), A, qa, W0)
+    r1, d1 = TS.residual_at(f1, v1, A, qb, W1)
     return A, x, y, hermite_fit(r0, r1, d0, d1), flip
 
 

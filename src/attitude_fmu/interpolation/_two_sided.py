@@ -106,21 +106,17 @@ def _cross(a, b):
 
 def _exph(v, ops):
     """``exp(v/2)``: the rotation by |v| about v, as a quaternion of components."""
-    n2 = _dot(v, v)
-    n = ops.sqrt(n2)
-    h = 0.5 * n
-    small = h < 1e-4
-    # sin(|v|/2)/|v|, by its series where |v| is tiny
-    f = ops.select(small, 0.5 - n2 / 48.0, ops.sin(h) / ops.select(small, 1.0, n))
-    return (v[0] * f, v[1] * f, v[2] * f, ops.cos(h))
+    return ops.qexp((0.5 * v[0], 0.5 * v[1], 0.5 * v[2]))
 
 
 def _residual(d, xp, e, W0, s, ops):
-    """``exp(y/2)* exp(x/2)* d`` at ``x = xp + s e``, ``y = W0 - x``."""
+    """``r = exp(y/2)* exp(x/2)* d`` at ``x = xp + s e``, ``y = W0 - x``; and ``x``, ``y``,
+    ``f = exp(x/2) exp(y/2)`` and ``exp(y/2)``."""
     x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
     y = (W0[0] - x[0], W0[1] - x[1], W0[2] - x[2])
-    f = S.qmul(_exph(x, ops), _exph(y, ops))
-    return S.qmul(S.qconj(f), d)
+    Ey = _exph(y, ops)
+    f = S.qmul(_exph(x, ops), Ey)
+    return S.qmul(S.qconj(f), d), x, y, f, Ey
 
 
 def _jr(v, e, ops):
@@ -129,7 +125,7 @@ def _jr(v, e, ops):
     ``d exp(v/2) = exp(v/2) (x) [Jr(v) dv / 2, 0]`` with
     ``Jr(v) = I - (1 - cos n)/n^2 [v]x + (n - sin n)/n^3 [v]x^2``, ``n = |v|``.
     """
-    n2 = _dot(v, v)
+    n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
     n = ops.sqrt(n2)
     small = n < 1e-3
     nn = ops.select(small, 1.0, n)
@@ -140,24 +136,17 @@ def _jr(v, e, ops):
     return (e[0] - c1 * ve[0] + c2 * vve[0], e[1] - c1 * ve[1] + c2 * vve[1], e[2] - c1 * ve[2] + c2 * vve[2])
 
 
-def _residual_d(d, xp, e, W0, s, ops):
-    """The residual ``r = exp(y/2)* exp(x/2)* d`` and ``g`` with ``dr/ds = 1/2 [g, 0] (x) r``.
-
-    ``x = xp + s e``, ``y = W0 - x``; ``g = Jr(y) e - R(exp(y/2))^T Jr(x) e``.
-    """
-    x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
-    y = (W0[0] - x[0], W0[1] - x[1], W0[2] - x[2])
-    Ey = _exph(y, ops)
-    f = S.qmul(_exph(x, ops), Ey)
-    r = S.qmul(S.qconj(f), d)
-    jx = _jr(x, e, ops)
+def _slope(x, y, Ey, e, ops):
+    """``g`` with ``dr/ds = 1/2 [g, 0] (x) r`` for the residual of :func:`_residual`:
+    ``g = Jr(y) e - R(exp(y/2))^T Jr(x) e``."""
     jy = _jr(y, e, ops)
-    rx = S.qmul(S.qmul(S.qconj(Ey), (jx[0], jx[1], jx[2], 0.0 * s)), Ey)
-    return r, (jy[0] - rx[0], jy[1] - rx[1], jy[2] - rx[2])
+    rx = S.rotate(S.qconj(Ey), _jr(x, e, ops))
+    return (jy[0] - rx[0], jy[1] - rx[1], jy[2] - rx[2])
 
 
 def _gauss_newton(d, xp, e, W0, s, ops):
-    """Iterate on ``s`` from ``s``; returns ``s``, the residual ``|vec(err)|`` and whether err ~ -1.
+    """Iterate on ``s`` from ``s``; returns ``s``, the residual ``|vec(err)|``, whether err ~ -1,
+    and ``f = exp(x/2) exp(y/2)``, ``exp(y/2)`` at the final ``s``.
 
     Gauss-Newton with the exact derivative, so that it converges to rounding
     also where the residual is not zero (data off the base's form). Each
@@ -166,7 +155,7 @@ def _gauss_newton(d, xp, e, W0, s, ops):
     1e-9 (1 + |s|) that no longer lowers the residual.
     """
     live = True
-    r, gv = _residual_d(d, xp, e, W0, s, ops)
+    r, x, y, f, Ey = _residual(d, xp, e, W0, s, ops)
     for _ in range(_ITERATIONS):
         # the nearest of +-err: the sign of its scalar part (both signs are the same attitude)
         sg = ops.select(r[3] < 0.0, -1.0, 1.0)
@@ -175,6 +164,7 @@ def _gauss_newton(d, xp, e, W0, s, ops):
         live = ops.select(live, rr > 1e-32, False)
         if not ops.any(live):
             break
+        gv = _slope(x, y, Ey, e, ops)
         # J = vec(1/2 [g, 0] (x) r) * sg = 1/2 (r_w g + g x r_v) * sg
         rw = r[3] * sg
         gx = _cross(gv, rv)
@@ -185,14 +175,14 @@ def _gauss_newton(d, xp, e, W0, s, ops):
         step = ops.select(ok, -_dot(J, rv) / ops.select(ok, JJ, 1.0), 0.0)
         step = ops.select(step > _MAX_STEP, _MAX_STEP, ops.select(step < -_MAX_STEP, -_MAX_STEP, step))
         s = s + step
-        r, gv = _residual_d(d, xp, e, W0, s, ops)
+        r, x, y, f, Ey = _residual(d, xp, e, W0, s, ops)
         rr2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
         small = ops.fabs(step) <= 1e-9 * (1.0 + ops.fabs(s))
         stalled = ops.select(small, rr2 >= rr, False)
         live = ops.select(
             live, ops.select(stalled, False, ops.fabs(step) > 1e-13 * (1.0 + ops.fabs(s))), False
         )
-    return s, ops.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]), r[3] < 0.0
+    return s, ops.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]), r[3] < 0.0, f, Ey
 
 
 def _split(xp, e, W0, s, ops):
@@ -228,6 +218,11 @@ def solve(d, W0, W1, ops=FloatOps):
         number of turns (its axis is noise): ``x = 0``, ``y = W0`` there and
         the caller should use another base.
     """
+    return _solve(d, W0, W1, ops)[:5]
+
+
+def _solve(d, W0, W1, ops=FloatOps):
+    """:func:`solve`, and ``f = exp(x/2) exp(y/2)``, ``exp(y/2)`` of its base."""
     vx, vy, vz, c = d
     sn = ops.sqrt(vx * vx + vy * vy + vz * vz)
     solved = sn > _AXIS_MIN
@@ -240,7 +235,9 @@ def solve(d, W0, W1, ops=FloatOps):
     ex = _cross(e, Dp)
     xp = tuple(ops.select(solved, 0.5 * Dp[k] - 0.5 * cot * ex[k], 0.0) for k in range(3))
     zero = 0.0 * sn
-    s, res, flip = _gauss_newton(d, xp, e, W0, zero, ops)
+    s, res, flip, f, Ey = _gauss_newton(d, xp, e, W0, zero, ops)
+    # f and Ey stay those of the final s unless a branch below changes s
+    fresh = not ops.any(ops.select(solved, False, True))
     # an exact root elsewhere needs data of the base's form: the rate change normal to e
     # and rates of one norm (both to rounding); only then restart
     n0 = _norm(W0, ops)
@@ -252,7 +249,7 @@ def solve(d, W0, W1, ops=FloatOps):
         best_s, best_r, best_f = s, res, flip
         found = ops.select(need, res <= EXACT, True)  # nothing left to find
         for s0 in _RESTARTS:
-            s1, r1, f1 = _gauss_newton(d, xp, e, W0, zero + s0, ops)
+            s1, r1, f1, _, _ = _gauss_newton(d, xp, e, W0, zero + s0, ops)
             exact = r1 <= EXACT
             take = ops.select(found, False, exact)
             best_s = ops.select(take, s1, best_s)
@@ -261,7 +258,7 @@ def solve(d, W0, W1, ops=FloatOps):
             found = ops.select(take, exact, found)
             if not ops.any(ops.select(found, False, True)):
                 break
-        s, res, flip = best_s, best_r, best_f
+        s, res, flip, fresh = best_s, best_r, best_f, False
     # data off the base's form with a large residual: the nearest roots one and two
     # half-periods away; of those about as close to the data, the smallest split
     # (only beyond the pi/T rule, where the first root is ambiguous too: below it, measured
@@ -272,7 +269,7 @@ def solve(d, W0, W1, ops=FloatOps):
         split = _split(xp, e, W0, s, ops)
         cands = [(s, res, flip, split)]
         for s0 in _RESTARTS[:4]:
-            s1, r1, f1 = _gauss_newton(d, xp, e, W0, s + s0, ops)
+            s1, r1, f1, _, _ = _gauss_newton(d, xp, e, W0, s + s0, ops)
             cands.append((s1, r1, f1, _split(xp, e, W0, s1, ops)))
         # another root replaces the first only if it is clearly closer to the data (half
         # the residual); of those, the smallest split
@@ -283,28 +280,36 @@ def solve(d, W0, W1, ops=FloatOps):
             br = ops.select(take, c[1], br)
             bf = ops.select(take, c[2], bf)
             bl = ops.select(take, c[3], bl)
-        s, res, flip = bs, br, bf
+        s, res, flip, fresh = bs, br, bf, False
     # a split far larger than the rates (x and y nearly cancelling) is what noise, or motion
     # off the base's form, makes of the split's weak observability at small steps
     # (|J| ~ |W|^2/12): not a motion; the smallest reference rate (s = 0) is kept instead
     big = _split(xp, e, W0, s, ops) > SPLIT_MAX * (n0 + n1)
     if ops.any(big):
-        r0 = _residual(d, xp, e, W0, zero, ops)
+        r0 = _residual(d, xp, e, W0, zero, ops)[0]
+        fresh = False
         s = ops.select(big, 0.0, s)
         res = ops.select(big, ops.sqrt(r0[0] * r0[0] + r0[1] * r0[1] + r0[2] * r0[2]), res)
         flip = ops.select(big, r0[3] < 0.0, flip)
     s = ops.select(solved, s, 0.0)
     x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
     y = (W0[0] - x[0], W0[1] - x[1], W0[2] - x[2])
-    return x, y, res, flip, solved
+    if not fresh:
+        Ey = _exph(y, ops)
+        f = S.qmul(_exph(x, ops), Ey)
+    return x, y, res, flip, solved, f, Ey
+
+
+def _end_rate(x, y, Ey):
+    """The base's scaled body rate ``R(exp(y/2))^T x + y`` (at ``u = 1``; ``Ey = exp(y/2)``)."""
+    xr = S.rotate(S.qconj(Ey), x)
+    return (xr[0] + y[0], xr[1] + y[1], xr[2] + y[2])
 
 
 def base_end(x, y, ops=FloatOps):
     """The base at ``u = 1`` and its body rate there: ``exp(x/2) exp(y/2)`` and ``R(exp(y/2))^T x + y``."""
     Ey = _exph(y, ops)
-    qe = S.qmul(_exph(x, ops), Ey)
-    xr = S.qmul(S.qmul(S.qconj(Ey), (x[0], x[1], x[2], 0.0)), Ey)
-    return qe, (xr[0] + y[0], xr[1] + y[1], xr[2] + y[2])
+    return S.qmul(_exph(x, ops), Ey), _end_rate(x, y, Ey)
 
 
 # --------------------------------------------------------------------------
@@ -319,15 +324,18 @@ def residual_nodes(A, x, y, u, q, W, ops=ArrayOps):
     ``v(u) = R(exp(u y/2))^T x + y`` the base's scaled body rate. Components
     broadcast (intervals by nodes on the batch path).
     """
-    Ex = _exph((u * x[0], u * x[1], u * x[2]), ops)
     Ey = _exph((u * y[0], u * y[1], u * y[2]), ops)
-    Eyc = S.qconj(Ey)
-    r = S.qmul(Eyc, S.qmul(S.qconj(Ex), S.qmul(S.qconj(A), q)))
-    xr = S.qmul(S.qmul(Eyc, (x[0], x[1], x[2], 0.0 * u)), Ey)
-    v = (xr[0] + y[0], xr[1] + y[1], xr[2] + y[2], 0.0 * u)
-    a = S.qmul(r, (W[0], W[1], W[2], 0.0 * u))
-    b = S.qmul(v, r)
-    return r, tuple(0.5 * (a[k] - b[k]) for k in range(4))
+    f = S.qmul(_exph((u * x[0], u * x[1], u * x[2]), ops), Ey)
+    return residual_at(f, _end_rate(x, y, Ey), A, q, W)
+
+
+def residual_at(f, v, A, q, W):
+    """:func:`residual_nodes` at one node from the base there: ``f = exp(u x/2) exp(u y/2)``
+    and its scaled body rate ``v`` (plain arithmetic: either backend)."""
+    r = S.qmul(S.qconj(f), S.qmul(S.qconj(A), q))
+    a = S.qmul(r, (W[0], W[1], W[2], 0.0))
+    b = S.qmul((v[0], v[1], v[2], 0.0), r)
+    return r, (0.5 * (a[0] - b[0]), 0.5 * (a[1] - b[1]), 0.5 * (a[2] - b[2]), 0.5 * (a[3] - b[3]))
 
 
 def form_constants(A, x, y, ops=ArrayOps):
@@ -525,8 +533,14 @@ def choose(d, W0, W1, phi, ops=FloatOps):
     where its residual is below :data:`FLIP_TRUST`) and ``verbatim`` (no
     base: ``A = 1``, ``x = y = 0``).
     """
-    x, y, res, flip, solved = solve(d, W0, W1, ops)
-    _, v1 = base_end(x, y, ops)
+    return _choose(d, W0, W1, phi, ops)[:5]
+
+
+def _choose(d, W0, W1, phi, ops=FloatOps):
+    """:func:`choose`, and the chosen base at ``u = 1``: ``f = exp(x/2) exp(y/2)`` and its
+    scaled body rate ``v1``."""
+    x, y, res, flip, solved, f, Ey = _solve(d, W0, W1, ops)
+    v1 = _end_rate(x, y, Ey)
     miss_two = _norm((v1[0] - W1[0], v1[1] - W1[1], v1[2] - W1[2]), ops)
     miss_mean = 0.5 * (
         _norm((W0[0] - phi[0], W0[1] - phi[1], W0[2] - phi[2]), ops)
@@ -538,9 +552,15 @@ def choose(d, W0, W1, phi, ops=FloatOps):
     # the mean rotation itself is refuted where it misses the rates by more than MEAN_MISS_MAX
     # (its axis is that of a near-whole-turn d, not the motion's): the verbatim form there
     verb = ops.select(two, False, miss_mean > MEAN_MISS_MAX)
-    x = tuple(ops.select(two, x[k], ops.select(verb, 0.0, phi[k])) for k in range(3))
-    y = tuple(ops.select(two, y[k], 0.0 * phi[k]) for k in range(3))
-    return x, y, two, ops.select(two, flip, False), verb
+    if ops.any(ops.select(two, False, True)):
+        # the fallbacks: y = 0, so f = exp(x/2) and v1 = x
+        xm = tuple(ops.select(verb, 0.0, phi[k]) for k in range(3))
+        fm = _exph(xm, ops)
+        f = tuple(ops.select(two, f[k], fm[k]) for k in range(4))
+        v1 = tuple(ops.select(two, v1[k], xm[k]) for k in range(3))
+        x = tuple(ops.select(two, x[k], xm[k]) for k in range(3))
+        y = tuple(ops.select(two, y[k], 0.0 * phi[k]) for k in range(3))
+    return x, y, two, ops.select(two, flip, False), verb, f, v1
 
 
 def bases(T, Qc, w, phi):
