@@ -106,6 +106,22 @@ class FloatOps:
             aw = aw * u + cw
         return (ax, ay, az, aw), (dx, dy, dz, dw)
 
+    @staticmethod
+    def few(c):
+        """Indices of the True entries of ``c`` when they are at most half (an iteration then goes
+        on with those only); None when not worth it, always on floats."""
+        return None
+
+    @staticmethod
+    def take(x, k):
+        """``x`` at indices ``k`` (a float is the same everywhere)."""
+        return x
+
+    @staticmethod
+    def put(x, k, part):
+        """``x`` with ``part`` at indices ``k``."""
+        return part
+
 
 class ArrayOps:
     """Primitives on numpy arrays (the batch path); Horner sums run in place."""
@@ -163,3 +179,24 @@ class ArrayOps:
             acc *= u
             acc += C[k]
         return acc, d
+
+    @staticmethod
+    def few(c):
+        """Indices of the True entries of ``c`` when they are at most half (an iteration then goes
+        on with those only); None when not worth it."""
+        c = np.asarray(c)
+        if c.ndim != 1 or 2 * np.count_nonzero(c) > c.size:
+            return None
+        return np.flatnonzero(c)
+
+    @staticmethod
+    def take(x, k):
+        """``x`` at indices ``k`` (a float is the same everywhere)."""
+        return x[k] if np.ndim(x) else x
+
+    @staticmethod
+    def put(x, k, part):
+        """A copy of ``x`` with ``part`` at indices ``k``."""
+        x = np.array(x)
+        x[k] = part
+        return x

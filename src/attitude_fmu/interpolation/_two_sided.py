@@ -92,6 +92,9 @@ MEAN_MISS_MAX = 1.0
 #: :func:`bases` solves fewer intervals than this one by one on floats.
 _FLOAT_BELOW = 24
 
+#: :func:`bases` solves the intervals in chunks of this many on arrays.
+_CHUNK = 16384
+
 #: Offsets of the restarts (rad, half-periods of the residual in s).
 _RESTARTS = tuple(k * math.pi for k in (1, -1, 2, -2, 3, -3, 4, -4, 6, -6))
 
@@ -144,7 +147,7 @@ def _slope(x, y, Ey, e, ops):
     return (jy[0] - rx[0], jy[1] - rx[1], jy[2] - rx[2])
 
 
-def _gauss_newton(d, xp, e, W0, s, ops):
+def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
     """Iterate on ``s`` from ``s``; returns ``s``, the residual ``|vec(err)|``, whether err ~ -1,
     and ``f = exp(x/2) exp(y/2)``, ``exp(y/2)`` at the final ``s``.
 
@@ -152,11 +155,13 @@ def _gauss_newton(d, xp, e, W0, s, ops):
     also where the residual is not zero (data off the base's form). Each
     interval stops on its own (floats and arrays take the same steps): at a
     residual at rounding, a step below 1e-13 (1 + |s|), or a step below
-    1e-9 (1 + |s|) that no longer lowers the residual.
+    1e-9 (1 + |s|) that no longer lowers the residual. In batch, once at
+    most half of the intervals iterate, the iteration goes on with those only
+    (``state``: their residual of :func:`_residual` at ``s``).
     """
     live = True
-    r, x, y, f, Ey = _residual(d, xp, e, W0, s, ops)
-    for _ in range(_ITERATIONS):
+    r, x, y, f, Ey = _residual(d, xp, e, W0, s, ops) if state is None else state
+    for it in range(iterations):
         # the nearest of +-err: the sign of its scalar part (both signs are the same attitude)
         sg = ops.select(r[3] < 0.0, -1.0, 1.0)
         rv = (r[0] * sg, r[1] * sg, r[2] * sg)
@@ -164,6 +169,24 @@ def _gauss_newton(d, xp, e, W0, s, ops):
         live = ops.select(live, rr > 1e-32, False)
         if not ops.any(live):
             break
+        keep = ops.few(live)
+        if keep is not None:
+            # the rest on the live intervals only; the others are final
+            def sub(c, k=keep):
+                return tuple(ops.take(v, k) for v in c)
+
+            part = _gauss_newton(
+                *(sub(c) for c in (d, xp, e, W0)),
+                ops.take(s, keep),
+                ops,
+                iterations - it,
+                tuple(sub(c) for c in (r, x, y, f, Ey)),
+            )
+            res = ops.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+            out = [ops.put(a, keep, b) for a, b in zip((s, res, r[3] < 0.0), part[:3])]
+            for fa, pa in zip((f, Ey), part[3:]):
+                out.append(tuple(ops.put(a, keep, b) for a, b in zip(fa, pa)))
+            return tuple(out)
         gv = _slope(x, y, Ey, e, ops)
         # J = vec(1/2 [g, 0] (x) r) * sg = 1/2 (r_w g + g x r_v) * sg
         rw = r[3] * sg
@@ -591,7 +614,17 @@ def bases(T, Qc, w, phi):
         y = np.array([r[1] for r in rows]).reshape(-1, 3).T
         two, flip, verb = (np.array([r[j] for r in rows], dtype=bool) for j in (2, 3, 4))
     else:
-        x, y, two, flip, verb = choose(tuple(d.T), tuple(W0.T), tuple(W1.T), tuple(phi.T), ArrayOps)
+        # in chunks: the arrays of a chunk stay in cache, and each chunk iterates only as long
+        # as its own slowest interval needs
+        K = len(T)
+        x, y = np.empty((3, K)), np.empty((3, K))
+        two, flip, verb = np.empty(K, bool), np.empty(K, bool), np.empty(K, bool)
+        for a in range(0, K, _CHUNK):
+            c = slice(a, a + _CHUNK)
+            xc, yc, two[c], flip[c], verb[c] = choose(
+                tuple(d[c].T), tuple(W0[c].T), tuple(W1[c].T), tuple(phi[c].T), ArrayOps
+            )
+            x[:, c], y[:, c] = xc, yc
     sgn = np.concatenate([[1.0], np.cumprod(np.where(flip, -1.0, 1.0))])
     Qc = Qc * sgn[:, None]
     A = np.where(np.asarray(verb)[:, None], np.array([0.0, 0.0, 0.0, 1.0]), Qc[:-1])
