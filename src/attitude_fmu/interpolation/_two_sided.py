@@ -391,17 +391,26 @@ def combine(p, dp, u, consts, normalize, ops):
     c1, s1 = ops.cos(a1), ops.sin(a1)
     c2, s2 = ops.cos(a2), ops.sin(a2)
     k0, k1, k2, k3 = c1 * c2, s1 * c2, c1 * s2, s1 * s2
-    M = tuple(k0 * A[j] + k1 * Ax[j] + k2 * Ay[j] + k3 * Axy[j] for j in range(4))
-    q = S.qmul(M, p)
+    q = S.qmul(
+        (
+            k0 * A[0] + k1 * Ax[0] + k2 * Ay[0] + k3 * Axy[0],
+            k0 * A[1] + k1 * Ax[1] + k2 * Ay[1] + k3 * Axy[1],
+            k0 * A[2] + k1 * Ax[2] + k2 * Ay[2] + k3 * Axy[2],
+            k0 * A[3] + k1 * Ax[3] + k2 * Ay[3] + k3 * Axy[3],
+        ),
+        p,
+    )
     px, py, pz, pw = p
     dx, dy, dz, dw = dp
-    n2 = px * px + py * py + pz * pz + pw * pw
+    pv2 = px * px + py * py + pz * pz
+    pw2 = pw * pw
+    n2 = pv2 + pw2
     cy = c2 * c2 - s2 * s2
     sy = 2.0 * s2 * c2
     v = (v0[0] + cy * vc[0] + sy * vs[0], v0[1] + cy * vc[1] + sy * vs[1], v0[2] + cy * vc[2] + sy * vs[2])
     # n2 R(p/|p|)^T v + 2 vec(p* p')
     #   = (pw^2 - |pv|^2) v + 2 (pv.v) pv + 2 pw p'v - 2 p'w pv - 2 pv x (pw v + p'v)
-    f = pw * pw - (px * px + py * py + pz * pz)
+    f = pw2 - pv2
     g = 2.0 * (px * v[0] + py * v[1] + pz * v[2]) - 2.0 * dw
     m = (pw * v[0] + dx, pw * v[1] + dy, pw * v[2] + dz)
     cr = (py * m[2] - pz * m[1], pz * m[0] - px * m[2], px * m[1] - py * m[0])
