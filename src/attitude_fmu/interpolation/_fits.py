@@ -60,11 +60,18 @@ def residual(A, phi, q, w, u, T, ops):
 
 def hermite_fit(r0, r1, d0, d1):
     """The cubic (ascending rows) from values and u-derivatives at u = 0 and 1 (the design's)."""
+    e = (r1[0] - r0[0], r1[1] - r0[1], r1[2] - r0[2], r1[3] - r0[3])
+    s = (d0[0] + d1[0], d0[1] + d1[1], d0[2] + d1[2], d0[3] + d1[3])
     return [
         r0,
         d0,
-        tuple(3.0 * (b - a) - 2.0 * c - d for a, b, c, d in zip(r0, r1, d0, d1)),
-        tuple(2.0 * (a - b) + c + d for a, b, c, d in zip(r0, r1, d0, d1)),
+        (
+            3.0 * e[0] - d0[0] - s[0],
+            3.0 * e[1] - d0[1] - s[1],
+            3.0 * e[2] - d0[2] - s[2],
+            3.0 * e[3] - d0[3] - s[3],
+        ),
+        (s[0] - 2.0 * e[0], s[1] - 2.0 * e[1], s[2] - 2.0 * e[2], s[3] - 2.0 * e[3]),
     ]
 
 
