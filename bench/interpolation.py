@@ -21,7 +21,8 @@ construction of a 10-sample Interpolator plus its ``segment`` (what the FMU
 does when a sample arrives), against scipy's ``Slerp`` built on the same 10
 samples; and the stream's float build of one interval from the samples
 around it (``interpolation._segment.build_segment``, what the FMU does when a
-sample arrives) against a 2-sample Interpolator.
+sample arrives) against a 2-sample Interpolator and ``_scalar.qmul``, with
+one evaluation of the segment it builds.
 """
 
 # ruff: noqa: B023 - every timed lambda runs inside the loop iteration that made it
@@ -173,9 +174,14 @@ def main(argv=None):
     print(f"\n(scipy Slerp on 10 samples builds in {t_scipy_build * 1e6:.0f} us)")
 
     # ---- one interval built on floats from the samples around it (the FMU's path)
-    print("\nOne interval on floats: `build_segment` vs `Interpolator(2 samples).segment(0)`\n")
-    print("| method | build_segment us | Interpolator + segment us | speed-up |")
-    print("|---|---:|---:|---:|")
+    print(
+        "\nOne interval on floats: `build_segment` vs `Interpolator(2 samples).segment(0)`, "
+        "and one call of the segment it builds\n"
+    )
+    print(
+        "| method | build_segment us | x qmul | Interpolator + segment us | speed-up | seg(t) us | x qmul |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|")
     ts = t[:4].tolist()
     qs = [tuple(x) for x in q[:4].tolist()]
     ws = [tuple(x) for x in w[:4].tolist()]
@@ -183,6 +189,7 @@ def main(argv=None):
         ("linear", {}, False),
         ("slerp", {}, False),
         ("hermite", {}, True),
+        ("polynomial", {"degree": 3}, True),
         ("slerp", {"timing": "rates"}, True),
         ("squad", {}, False),
     ):
@@ -202,9 +209,12 @@ def main(argv=None):
             )
             / nb
         )
+        seg = build_segment(method, ts, qs, wl, i, **opts)
+        x = 0.5 * (ts[i] + ts[i + 1])
+        t_seg = min(timeit.repeat(lambda: seg(x), number=n, repeat=3)) / n
         print(
-            f"| {label(method, opts, rates)} | {t_fast * 1e6:.1f} | {t_slow * 1e6:.0f} "
-            f"| {t_slow / t_fast:.0f} |"
+            f"| {label(method, opts, rates)} | {t_fast * 1e6:.1f} | {t_fast / t_qmul:.0f} "
+            f"| {t_slow * 1e6:.0f} | {t_slow / t_fast:.0f} | {t_seg * 1e6:.2f} | {t_seg / t_qmul:.1f} |"
         )
     footer()
     return 1 if failed else 0
