@@ -134,13 +134,9 @@ def linear_interval(qa, qb):
 
 def _fit_general(u, r, dr, degree):
     """Least-squares (exact when square) polynomial of ``degree`` through values (and derivatives)."""
-    K, m = u.shape
-    powers = np.arange(degree + 1, dtype=float)
-    rows = u[..., None] ** powers  # (K, m, n)
+    rows, drows = TS.vandermonde(u, degree + 1)  # (K, m, n)
     rhs = r
     if dr is not None:
-        drows = np.zeros_like(rows)
-        drows[..., 1:] = powers[1:] * u[..., None] ** powers[:-1]
         rows = np.concatenate([rows, drows], axis=1)
         rhs = np.concatenate([r, dr], axis=1)
     if rows.shape[1] == degree + 1:

@@ -644,14 +644,21 @@ def _qmul_np(a, b):
     return np.stack(S.qmul(tuple(np.moveaxis(a, -1, 0)), tuple(np.moveaxis(b, -1, 0))), axis=-1)
 
 
+def vandermonde(u, n):
+    """Powers ``u^k`` (..., n) of the nodes ``u`` and their u-derivatives ``k u^(k-1)``, k < n."""
+    V = np.empty(u.shape + (n,))
+    V[..., 0] = 1.0
+    V[..., 1:] = u[..., None]
+    np.cumprod(V, axis=-1, out=V)
+    dV = np.zeros_like(V)
+    np.multiply(V[..., :-1], np.arange(1.0, n), out=dV[..., 1:])
+    return V, dV
+
+
 def misfit(u, r, dr, p):
     """Squared misfit (K,) of the polynomials ``p`` (K, n, 4) to values ``r`` and u-derivatives ``dr``
     at nodes ``u`` (K, m)."""
-    n = p.shape[1]
-    k = np.arange(n, dtype=float)
-    V = u[..., None] ** k
-    dV = np.zeros_like(V)
-    dV[..., 1:] = k[1:] * u[..., None] ** k[:-1]
+    V, dV = vandermonde(u, p.shape[1])
     ev = V @ p - r
     ed = dV @ p - dr
     return np.einsum("kmj,kmj->k", ev, ev) + np.einsum("kmj,kmj->k", ed, ed)
