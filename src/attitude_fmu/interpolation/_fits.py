@@ -60,11 +60,18 @@ def residual(A, phi, q, w, u, T, ops):
 
 def hermite_fit(r0, r1, d0, d1):
     """The cubic (ascending rows) from values and u-derivatives at u = 0 and 1 (the design's)."""
+    e = (r1[0] - r0[0], r1[1] - r0[1], r1[2] - r0[2], r1[3] - r0[3])
+    s = (d0[0] + d1[0], d0[1] + d1[1], d0[2] + d1[2], d0[3] + d1[3])
     return [
         r0,
         d0,
-        tuple(3.0 * (b - a) - 2.0 * c - d for a, b, c, d in zip(r0, r1, d0, d1)),
-        tuple(2.0 * (a - b) + c + d for a, b, c, d in zip(r0, r1, d0, d1)),
+        (
+            3.0 * e[0] - d0[0] - s[0],
+            3.0 * e[1] - d0[1] - s[1],
+            3.0 * e[2] - d0[2] - s[2],
+            3.0 * e[3] - d0[3] - s[3],
+        ),
+        (s[0] - 2.0 * e[0], s[1] - 2.0 * e[1], s[2] - 2.0 * e[2], s[3] - 2.0 * e[3]),
     ]
 
 
@@ -110,12 +117,13 @@ def two_sided_interval(qa, qb, phi, T, wa, wb, ops):
     d = S.qmul(S.qconj(qa), qb)
     W0 = (T * wa[0], T * wa[1], T * wa[2])
     W1 = (T * wb[0], T * wb[1], T * wb[2])
-    x, y, _, flip, verb = TS.choose(d, W0, W1, phi, ops)
+    x, y, _, flip, verb, f1, v1 = TS._choose(d, W0, W1, phi, ops)
     sg = ops.select(flip, -1.0, 1.0)
     qb = (sg * qb[0], sg * qb[1], sg * qb[2], sg * qb[3])
     A = tuple(ops.select(verb, o, a) for o, a in zip(_ONE, qa))
-    r0, d0 = TS.residual_nodes(A, x, y, 0.0 * T, qa, W0, ops)
-    r1, d1 = TS.residual_nodes(A, x, y, 1.0 + 0.0 * T, qb, W1, ops)
+    # at u = 0 the base is 1 and its rate x + y; at u = 1 the solver's
+    r0, d0 = TS.residual_at(_ONE, (x[0] + y[0], x[1] + y[1], x[2] + y[2]), A, qa, W0)
+    r1, d1 = TS.residual_at(f1, v1, A, qb, W1)
     return A, x, y, hermite_fit(r0, r1, d0, d1), flip
 
 
@@ -126,13 +134,9 @@ def linear_interval(qa, qb):
 
 def _fit_general(u, r, dr, degree):
     """Least-squares (exact when square) polynomial of ``degree`` through values (and derivatives)."""
-    K, m = u.shape
-    powers = np.arange(degree + 1, dtype=float)
-    rows = u[..., None] ** powers  # (K, m, n)
+    rows, drows = TS.vandermonde(u, degree + 1)  # (K, m, n)
     rhs = r
     if dr is not None:
-        drows = np.zeros_like(rows)
-        drows[..., 1:] = powers[1:] * u[..., None] ** powers[:-1]
         rows = np.concatenate([rows, drows], axis=1)
         rhs = np.concatenate([r, dr], axis=1)
     if rows.shape[1] == degree + 1:

@@ -92,6 +92,9 @@ MEAN_MISS_MAX = 1.0
 #: :func:`bases` solves fewer intervals than this one by one on floats.
 _FLOAT_BELOW = 24
 
+#: :func:`bases` solves the intervals in chunks of this many on arrays.
+_CHUNK = 16384
+
 #: Offsets of the restarts (rad, half-periods of the residual in s).
 _RESTARTS = tuple(k * math.pi for k in (1, -1, 2, -2, 3, -3, 4, -4, 6, -6))
 
@@ -106,21 +109,17 @@ def _cross(a, b):
 
 def _exph(v, ops):
     """``exp(v/2)``: the rotation by |v| about v, as a quaternion of components."""
-    n2 = _dot(v, v)
-    n = ops.sqrt(n2)
-    h = 0.5 * n
-    small = h < 1e-4
-    # sin(|v|/2)/|v|, by its series where |v| is tiny
-    f = ops.select(small, 0.5 - n2 / 48.0, ops.sin(h) / ops.select(small, 1.0, n))
-    return (v[0] * f, v[1] * f, v[2] * f, ops.cos(h))
+    return ops.qexp((0.5 * v[0], 0.5 * v[1], 0.5 * v[2]))
 
 
 def _residual(d, xp, e, W0, s, ops):
-    """``exp(y/2)* exp(x/2)* d`` at ``x = xp + s e``, ``y = W0 - x``."""
+    """``r = exp(y/2)* exp(x/2)* d`` at ``x = xp + s e``, ``y = W0 - x``; and ``x``, ``y``,
+    ``f = exp(x/2) exp(y/2)`` and ``exp(y/2)``."""
     x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
     y = (W0[0] - x[0], W0[1] - x[1], W0[2] - x[2])
-    f = S.qmul(_exph(x, ops), _exph(y, ops))
-    return S.qmul(S.qconj(f), d)
+    Ey = _exph(y, ops)
+    f = S.qmul(_exph(x, ops), Ey)
+    return S.qmul(S.qconj(f), d), x, y, f, Ey
 
 
 def _jr(v, e, ops):
@@ -129,7 +128,7 @@ def _jr(v, e, ops):
     ``d exp(v/2) = exp(v/2) (x) [Jr(v) dv / 2, 0]`` with
     ``Jr(v) = I - (1 - cos n)/n^2 [v]x + (n - sin n)/n^3 [v]x^2``, ``n = |v|``.
     """
-    n2 = _dot(v, v)
+    n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
     n = ops.sqrt(n2)
     small = n < 1e-3
     nn = ops.select(small, 1.0, n)
@@ -140,34 +139,29 @@ def _jr(v, e, ops):
     return (e[0] - c1 * ve[0] + c2 * vve[0], e[1] - c1 * ve[1] + c2 * vve[1], e[2] - c1 * ve[2] + c2 * vve[2])
 
 
-def _residual_d(d, xp, e, W0, s, ops):
-    """The residual ``r = exp(y/2)* exp(x/2)* d`` and ``g`` with ``dr/ds = 1/2 [g, 0] (x) r``.
-
-    ``x = xp + s e``, ``y = W0 - x``; ``g = Jr(y) e - R(exp(y/2))^T Jr(x) e``.
-    """
-    x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
-    y = (W0[0] - x[0], W0[1] - x[1], W0[2] - x[2])
-    Ey = _exph(y, ops)
-    f = S.qmul(_exph(x, ops), Ey)
-    r = S.qmul(S.qconj(f), d)
-    jx = _jr(x, e, ops)
+def _slope(x, y, Ey, e, ops):
+    """``g`` with ``dr/ds = 1/2 [g, 0] (x) r`` for the residual of :func:`_residual`:
+    ``g = Jr(y) e - R(exp(y/2))^T Jr(x) e``."""
     jy = _jr(y, e, ops)
-    rx = S.qmul(S.qmul(S.qconj(Ey), (jx[0], jx[1], jx[2], 0.0 * s)), Ey)
-    return r, (jy[0] - rx[0], jy[1] - rx[1], jy[2] - rx[2])
+    rx = S.rotate(S.qconj(Ey), _jr(x, e, ops))
+    return (jy[0] - rx[0], jy[1] - rx[1], jy[2] - rx[2])
 
 
-def _gauss_newton(d, xp, e, W0, s, ops):
-    """Iterate on ``s`` from ``s``; returns ``s``, the residual ``|vec(err)|`` and whether err ~ -1.
+def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
+    """Iterate on ``s`` from ``s``; returns ``s``, the residual ``|vec(err)|``, whether err ~ -1,
+    and ``f = exp(x/2) exp(y/2)``, ``exp(y/2)`` at the final ``s``.
 
     Gauss-Newton with the exact derivative, so that it converges to rounding
     also where the residual is not zero (data off the base's form). Each
     interval stops on its own (floats and arrays take the same steps): at a
     residual at rounding, a step below 1e-13 (1 + |s|), or a step below
-    1e-9 (1 + |s|) that no longer lowers the residual.
+    1e-9 (1 + |s|) that no longer lowers the residual. In batch, once at
+    most half of the intervals iterate, the iteration goes on with those only
+    (``state``: their residual of :func:`_residual` at ``s``).
     """
     live = True
-    r, gv = _residual_d(d, xp, e, W0, s, ops)
-    for _ in range(_ITERATIONS):
+    r, x, y, f, Ey = _residual(d, xp, e, W0, s, ops) if state is None else state
+    for it in range(iterations):
         # the nearest of +-err: the sign of its scalar part (both signs are the same attitude)
         sg = ops.select(r[3] < 0.0, -1.0, 1.0)
         rv = (r[0] * sg, r[1] * sg, r[2] * sg)
@@ -175,6 +169,25 @@ def _gauss_newton(d, xp, e, W0, s, ops):
         live = ops.select(live, rr > 1e-32, False)
         if not ops.any(live):
             break
+        keep = ops.few(live)
+        if keep is not None:
+            # the rest on the live intervals only; the others are final
+            def sub(c, k=keep):
+                return tuple(ops.take(v, k) for v in c)
+
+            part = _gauss_newton(
+                *(sub(c) for c in (d, xp, e, W0)),
+                ops.take(s, keep),
+                ops,
+                iterations - it,
+                tuple(sub(c) for c in (r, x, y, f, Ey)),
+            )
+            res = ops.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+            out = [ops.put(a, keep, b) for a, b in zip((s, res, r[3] < 0.0), part[:3])]
+            for fa, pa in zip((f, Ey), part[3:]):
+                out.append(tuple(ops.put(a, keep, b) for a, b in zip(fa, pa)))
+            return tuple(out)
+        gv = _slope(x, y, Ey, e, ops)
         # J = vec(1/2 [g, 0] (x) r) * sg = 1/2 (r_w g + g x r_v) * sg
         rw = r[3] * sg
         gx = _cross(gv, rv)
@@ -185,14 +198,14 @@ def _gauss_newton(d, xp, e, W0, s, ops):
         step = ops.select(ok, -_dot(J, rv) / ops.select(ok, JJ, 1.0), 0.0)
         step = ops.select(step > _MAX_STEP, _MAX_STEP, ops.select(step < -_MAX_STEP, -_MAX_STEP, step))
         s = s + step
-        r, gv = _residual_d(d, xp, e, W0, s, ops)
+        r, x, y, f, Ey = _residual(d, xp, e, W0, s, ops)
         rr2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
         small = ops.fabs(step) <= 1e-9 * (1.0 + ops.fabs(s))
         stalled = ops.select(small, rr2 >= rr, False)
         live = ops.select(
             live, ops.select(stalled, False, ops.fabs(step) > 1e-13 * (1.0 + ops.fabs(s))), False
         )
-    return s, ops.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]), r[3] < 0.0
+    return s, ops.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]), r[3] < 0.0, f, Ey
 
 
 def _split(xp, e, W0, s, ops):
@@ -228,6 +241,11 @@ def solve(d, W0, W1, ops=FloatOps):
         number of turns (its axis is noise): ``x = 0``, ``y = W0`` there and
         the caller should use another base.
     """
+    return _solve(d, W0, W1, ops)[:5]
+
+
+def _solve(d, W0, W1, ops=FloatOps):
+    """:func:`solve`, and ``f = exp(x/2) exp(y/2)``, ``exp(y/2)`` of its base."""
     vx, vy, vz, c = d
     sn = ops.sqrt(vx * vx + vy * vy + vz * vz)
     solved = sn > _AXIS_MIN
@@ -240,7 +258,9 @@ def solve(d, W0, W1, ops=FloatOps):
     ex = _cross(e, Dp)
     xp = tuple(ops.select(solved, 0.5 * Dp[k] - 0.5 * cot * ex[k], 0.0) for k in range(3))
     zero = 0.0 * sn
-    s, res, flip = _gauss_newton(d, xp, e, W0, zero, ops)
+    s, res, flip, f, Ey = _gauss_newton(d, xp, e, W0, zero, ops)
+    # f and Ey stay those of the final s unless a branch below changes s
+    fresh = not ops.any(ops.select(solved, False, True))
     # an exact root elsewhere needs data of the base's form: the rate change normal to e
     # and rates of one norm (both to rounding); only then restart
     n0 = _norm(W0, ops)
@@ -252,7 +272,7 @@ def solve(d, W0, W1, ops=FloatOps):
         best_s, best_r, best_f = s, res, flip
         found = ops.select(need, res <= EXACT, True)  # nothing left to find
         for s0 in _RESTARTS:
-            s1, r1, f1 = _gauss_newton(d, xp, e, W0, zero + s0, ops)
+            s1, r1, f1, _, _ = _gauss_newton(d, xp, e, W0, zero + s0, ops)
             exact = r1 <= EXACT
             take = ops.select(found, False, exact)
             best_s = ops.select(take, s1, best_s)
@@ -261,7 +281,7 @@ def solve(d, W0, W1, ops=FloatOps):
             found = ops.select(take, exact, found)
             if not ops.any(ops.select(found, False, True)):
                 break
-        s, res, flip = best_s, best_r, best_f
+        s, res, flip, fresh = best_s, best_r, best_f, False
     # data off the base's form with a large residual: the nearest roots one and two
     # half-periods away; of those about as close to the data, the smallest split
     # (only beyond the pi/T rule, where the first root is ambiguous too: below it, measured
@@ -272,7 +292,7 @@ def solve(d, W0, W1, ops=FloatOps):
         split = _split(xp, e, W0, s, ops)
         cands = [(s, res, flip, split)]
         for s0 in _RESTARTS[:4]:
-            s1, r1, f1 = _gauss_newton(d, xp, e, W0, s + s0, ops)
+            s1, r1, f1, _, _ = _gauss_newton(d, xp, e, W0, s + s0, ops)
             cands.append((s1, r1, f1, _split(xp, e, W0, s1, ops)))
         # another root replaces the first only if it is clearly closer to the data (half
         # the residual); of those, the smallest split
@@ -283,28 +303,36 @@ def solve(d, W0, W1, ops=FloatOps):
             br = ops.select(take, c[1], br)
             bf = ops.select(take, c[2], bf)
             bl = ops.select(take, c[3], bl)
-        s, res, flip = bs, br, bf
+        s, res, flip, fresh = bs, br, bf, False
     # a split far larger than the rates (x and y nearly cancelling) is what noise, or motion
     # off the base's form, makes of the split's weak observability at small steps
     # (|J| ~ |W|^2/12): not a motion; the smallest reference rate (s = 0) is kept instead
     big = _split(xp, e, W0, s, ops) > SPLIT_MAX * (n0 + n1)
     if ops.any(big):
-        r0 = _residual(d, xp, e, W0, zero, ops)
+        r0 = _residual(d, xp, e, W0, zero, ops)[0]
+        fresh = False
         s = ops.select(big, 0.0, s)
         res = ops.select(big, ops.sqrt(r0[0] * r0[0] + r0[1] * r0[1] + r0[2] * r0[2]), res)
         flip = ops.select(big, r0[3] < 0.0, flip)
     s = ops.select(solved, s, 0.0)
     x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
     y = (W0[0] - x[0], W0[1] - x[1], W0[2] - x[2])
-    return x, y, res, flip, solved
+    if not fresh:
+        Ey = _exph(y, ops)
+        f = S.qmul(_exph(x, ops), Ey)
+    return x, y, res, flip, solved, f, Ey
+
+
+def _end_rate(x, y, Ey):
+    """The base's scaled body rate ``R(exp(y/2))^T x + y`` (at ``u = 1``; ``Ey = exp(y/2)``)."""
+    xr = S.rotate(S.qconj(Ey), x)
+    return (xr[0] + y[0], xr[1] + y[1], xr[2] + y[2])
 
 
 def base_end(x, y, ops=FloatOps):
     """The base at ``u = 1`` and its body rate there: ``exp(x/2) exp(y/2)`` and ``R(exp(y/2))^T x + y``."""
     Ey = _exph(y, ops)
-    qe = S.qmul(_exph(x, ops), Ey)
-    xr = S.qmul(S.qmul(S.qconj(Ey), (x[0], x[1], x[2], 0.0)), Ey)
-    return qe, (xr[0] + y[0], xr[1] + y[1], xr[2] + y[2])
+    return S.qmul(_exph(x, ops), Ey), _end_rate(x, y, Ey)
 
 
 # --------------------------------------------------------------------------
@@ -319,15 +347,18 @@ def residual_nodes(A, x, y, u, q, W, ops=ArrayOps):
     ``v(u) = R(exp(u y/2))^T x + y`` the base's scaled body rate. Components
     broadcast (intervals by nodes on the batch path).
     """
-    Ex = _exph((u * x[0], u * x[1], u * x[2]), ops)
     Ey = _exph((u * y[0], u * y[1], u * y[2]), ops)
-    Eyc = S.qconj(Ey)
-    r = S.qmul(Eyc, S.qmul(S.qconj(Ex), S.qmul(S.qconj(A), q)))
-    xr = S.qmul(S.qmul(Eyc, (x[0], x[1], x[2], 0.0 * u)), Ey)
-    v = (xr[0] + y[0], xr[1] + y[1], xr[2] + y[2], 0.0 * u)
-    a = S.qmul(r, (W[0], W[1], W[2], 0.0 * u))
-    b = S.qmul(v, r)
-    return r, tuple(0.5 * (a[k] - b[k]) for k in range(4))
+    f = S.qmul(_exph((u * x[0], u * x[1], u * x[2]), ops), Ey)
+    return residual_at(f, _end_rate(x, y, Ey), A, q, W)
+
+
+def residual_at(f, v, A, q, W):
+    """:func:`residual_nodes` at one node from the base there: ``f = exp(u x/2) exp(u y/2)``
+    and its scaled body rate ``v`` (plain arithmetic: either backend)."""
+    r = S.qmul(S.qconj(f), S.qmul(S.qconj(A), q))
+    a = S.qmul(r, (W[0], W[1], W[2], 0.0))
+    b = S.qmul((v[0], v[1], v[2], 0.0), r)
+    return r, (0.5 * (a[0] - b[0]), 0.5 * (a[1] - b[1]), 0.5 * (a[2] - b[2]), 0.5 * (a[3] - b[3]))
 
 
 def form_constants(A, x, y, ops=ArrayOps):
@@ -360,17 +391,26 @@ def combine(p, dp, u, consts, normalize, ops):
     c1, s1 = ops.cos(a1), ops.sin(a1)
     c2, s2 = ops.cos(a2), ops.sin(a2)
     k0, k1, k2, k3 = c1 * c2, s1 * c2, c1 * s2, s1 * s2
-    M = tuple(k0 * A[j] + k1 * Ax[j] + k2 * Ay[j] + k3 * Axy[j] for j in range(4))
-    q = S.qmul(M, p)
+    q = S.qmul(
+        (
+            k0 * A[0] + k1 * Ax[0] + k2 * Ay[0] + k3 * Axy[0],
+            k0 * A[1] + k1 * Ax[1] + k2 * Ay[1] + k3 * Axy[1],
+            k0 * A[2] + k1 * Ax[2] + k2 * Ay[2] + k3 * Axy[2],
+            k0 * A[3] + k1 * Ax[3] + k2 * Ay[3] + k3 * Axy[3],
+        ),
+        p,
+    )
     px, py, pz, pw = p
     dx, dy, dz, dw = dp
-    n2 = px * px + py * py + pz * pz + pw * pw
+    pv2 = px * px + py * py + pz * pz
+    pw2 = pw * pw
+    n2 = pv2 + pw2
     cy = c2 * c2 - s2 * s2
     sy = 2.0 * s2 * c2
     v = (v0[0] + cy * vc[0] + sy * vs[0], v0[1] + cy * vc[1] + sy * vs[1], v0[2] + cy * vc[2] + sy * vs[2])
     # n2 R(p/|p|)^T v + 2 vec(p* p')
     #   = (pw^2 - |pv|^2) v + 2 (pv.v) pv + 2 pw p'v - 2 p'w pv - 2 pv x (pw v + p'v)
-    f = pw * pw - (px * px + py * py + pz * pz)
+    f = pw2 - pv2
     g = 2.0 * (px * v[0] + py * v[1] + pz * v[2]) - 2.0 * dw
     m = (pw * v[0] + dx, pw * v[1] + dy, pw * v[2] + dz)
     cr = (py * m[2] - pz * m[1], pz * m[0] - px * m[2], px * m[1] - py * m[0])
@@ -525,8 +565,14 @@ def choose(d, W0, W1, phi, ops=FloatOps):
     where its residual is below :data:`FLIP_TRUST`) and ``verbatim`` (no
     base: ``A = 1``, ``x = y = 0``).
     """
-    x, y, res, flip, solved = solve(d, W0, W1, ops)
-    _, v1 = base_end(x, y, ops)
+    return _choose(d, W0, W1, phi, ops)[:5]
+
+
+def _choose(d, W0, W1, phi, ops=FloatOps):
+    """:func:`choose`, and the chosen base at ``u = 1``: ``f = exp(x/2) exp(y/2)`` and its
+    scaled body rate ``v1``."""
+    x, y, res, flip, solved, f, Ey = _solve(d, W0, W1, ops)
+    v1 = _end_rate(x, y, Ey)
     miss_two = _norm((v1[0] - W1[0], v1[1] - W1[1], v1[2] - W1[2]), ops)
     miss_mean = 0.5 * (
         _norm((W0[0] - phi[0], W0[1] - phi[1], W0[2] - phi[2]), ops)
@@ -538,9 +584,15 @@ def choose(d, W0, W1, phi, ops=FloatOps):
     # the mean rotation itself is refuted where it misses the rates by more than MEAN_MISS_MAX
     # (its axis is that of a near-whole-turn d, not the motion's): the verbatim form there
     verb = ops.select(two, False, miss_mean > MEAN_MISS_MAX)
-    x = tuple(ops.select(two, x[k], ops.select(verb, 0.0, phi[k])) for k in range(3))
-    y = tuple(ops.select(two, y[k], 0.0 * phi[k]) for k in range(3))
-    return x, y, two, ops.select(two, flip, False), verb
+    if ops.any(ops.select(two, False, True)):
+        # the fallbacks: y = 0, so f = exp(x/2) and v1 = x
+        xm = tuple(ops.select(verb, 0.0, phi[k]) for k in range(3))
+        fm = _exph(xm, ops)
+        f = tuple(ops.select(two, f[k], fm[k]) for k in range(4))
+        v1 = tuple(ops.select(two, v1[k], xm[k]) for k in range(3))
+        x = tuple(ops.select(two, x[k], xm[k]) for k in range(3))
+        y = tuple(ops.select(two, y[k], 0.0 * phi[k]) for k in range(3))
+    return x, y, two, ops.select(two, flip, False), verb, f, v1
 
 
 def bases(T, Qc, w, phi):
@@ -571,7 +623,17 @@ def bases(T, Qc, w, phi):
         y = np.array([r[1] for r in rows]).reshape(-1, 3).T
         two, flip, verb = (np.array([r[j] for r in rows], dtype=bool) for j in (2, 3, 4))
     else:
-        x, y, two, flip, verb = choose(tuple(d.T), tuple(W0.T), tuple(W1.T), tuple(phi.T), ArrayOps)
+        # in chunks: the arrays of a chunk stay in cache, and each chunk iterates only as long
+        # as its own slowest interval needs
+        K = len(T)
+        x, y = np.empty((3, K)), np.empty((3, K))
+        two, flip, verb = np.empty(K, bool), np.empty(K, bool), np.empty(K, bool)
+        for a in range(0, K, _CHUNK):
+            c = slice(a, a + _CHUNK)
+            xc, yc, two[c], flip[c], verb[c] = choose(
+                tuple(d[c].T), tuple(W0[c].T), tuple(W1[c].T), tuple(phi[c].T), ArrayOps
+            )
+            x[:, c], y[:, c] = xc, yc
     sgn = np.concatenate([[1.0], np.cumprod(np.where(flip, -1.0, 1.0))])
     Qc = Qc * sgn[:, None]
     A = np.where(np.asarray(verb)[:, None], np.array([0.0, 0.0, 0.0, 1.0]), Qc[:-1])
@@ -582,14 +644,21 @@ def _qmul_np(a, b):
     return np.stack(S.qmul(tuple(np.moveaxis(a, -1, 0)), tuple(np.moveaxis(b, -1, 0))), axis=-1)
 
 
+def vandermonde(u, n):
+    """Powers ``u^k`` (..., n) of the nodes ``u`` and their u-derivatives ``k u^(k-1)``, k < n."""
+    V = np.empty(u.shape + (n,))
+    V[..., 0] = 1.0
+    V[..., 1:] = u[..., None]
+    np.cumprod(V, axis=-1, out=V)
+    dV = np.zeros_like(V)
+    np.multiply(V[..., :-1], np.arange(1.0, n), out=dV[..., 1:])
+    return V, dV
+
+
 def misfit(u, r, dr, p):
     """Squared misfit (K,) of the polynomials ``p`` (K, n, 4) to values ``r`` and u-derivatives ``dr``
     at nodes ``u`` (K, m)."""
-    n = p.shape[1]
-    k = np.arange(n, dtype=float)
-    V = u[..., None] ** k
-    dV = np.zeros_like(V)
-    dV[..., 1:] = k[1:] * u[..., None] ** k[:-1]
+    V, dV = vandermonde(u, p.shape[1])
     ev = V @ p - r
     ed = dV @ p - dr
     return np.einsum("kmj,kmj->k", ev, ev) + np.einsum("kmj,kmj->k", ed, ed)
