@@ -350,6 +350,21 @@ def test_local_cluster_equals_serial_loop(tmp_path):
     assert d["mean"] == pytest.approx(v.mean()) and d["p99"] == pytest.approx(np.percentile(v, 99))
 
 
+def test_guided_chunks_on_workers_equal_the_serial_loop(tmp_path):
+    # no chunk size: chunks of one run first, then sized from the run times
+    from attitude_fmu.sweep.engine import CHUNK_SECONDS, MAX_CHUNK, _guided_size
+
+    spec = sweep.load_spec(_spec(tmp_path, LIBRARY_SPEC.replace("runs = 12", "runs = 40")))
+    res = sweep.run_sweep(spec, workers=2, output=tmp_path / "r.parquet", progress=False)
+    got = _rows(res.table)
+    assert sorted(got) == list(range(spec.runs)) and got == _serial(spec, range(spec.runs))
+    assert _guided_size(100, 2, []) == 1  # nothing timed yet
+    assert _guided_size(10_000, 2, [CHUNK_SECONDS / 10] * 5) == 10  # by time
+    assert _guided_size(40, 2, [1e-4] * 5) == 5  # a quarter of the rest per worker
+    assert _guided_size(10**9, 2, [1e-9]) == MAX_CHUNK
+    assert _guided_size(3, 4, [1e-4]) == 1
+
+
 def test_rerun_reproduces_runs_bit_for_bit_and_resume_skips_finished(tmp_path):
     spec = sweep.load_spec(_spec(tmp_path))
     out = tmp_path / "r.parquet"

@@ -7,7 +7,17 @@ an existing cluster; ``workers=0`` runs them in this process, without
 Dask (the serial reference).
 
 Each chunk is one Dask task: a list of run ids, run one after the other
-on one worker with one model instance. When a worker dies, the scheduler
+on one worker with one model instance. Unless a chunk size is given, the
+chunks are sized as the sweep goes (guided self-scheduling): the first
+ones hold one run each; then each new chunk holds about
+:data:`CHUNK_SECONDS` of runs (from the median time of the runs finished
+so far), at most a quarter of the remaining runs per worker (so the last
+chunks are small and the workers finish together) and at most
+:data:`MAX_CHUNK` runs. Two chunks per worker are in flight, so a worker
+never waits for the client. A chunk costs the client, the scheduler and
+the worker about 25 ms of CPU whatever its length (Dask's task round trip,
+the retry count, the Parquet part), which chunks of one short run would
+pay again and again. When a worker dies, the scheduler
 gives its chunks to another worker (``distributed.scheduler.allowed-
 failures`` times); the rows of a chunk come back only as the result of
 its task, so a run is counted once whatever happens, and the rows it
@@ -34,6 +44,17 @@ from .reductions import derived, reduce
 from .results import ResultStore, format_summary, summary
 
 __all__ = ["run_sweep", "run_one", "run_chunk", "SweepResult", "default_workers"]
+
+#: Wall time of the runs of one chunk the engine aims at (s), when no chunk size is given.
+CHUNK_SECONDS = 2.0
+#: Largest chunk the engine makes by itself (runs).
+MAX_CHUNK = 256
+#: Chunks in flight per worker.
+IN_FLIGHT = 2
+#: Sampling interval of Dask's profiler in the workers of the engine's own local
+#: cluster (Dask's default is 10 ms; the worker's event loop then takes the
+#: interpreter lock from the running model 100 times a second).
+PROFILE_INTERVAL = "100ms"
 
 
 def default_workers() -> int:
@@ -198,8 +219,10 @@ def run_sweep(
     progress : bool
         Show a progress bar (tqdm) and the dashboard address.
     chunk : int, optional
-        Runs per task (default: the spec's ``[sweep] chunk``, else about
-        eight tasks per worker, at most 32 runs each).
+        Runs per task (default: the spec's ``[sweep] chunk``; else, on Dask,
+        chunks sized as the sweep goes, about :data:`CHUNK_SECONDS` each (see
+        the module docstring), and in this process about eight chunks, at
+        most 32 runs each).
     log : callable, optional
         ``log(str)`` for the engine's messages (default: print to stderr
         when ``progress``).
@@ -265,6 +288,16 @@ def _chunk_size(spec, n, workers, chunk):
     return int(size)
 
 
+def _guided_size(remaining, workers, seconds):
+    """Runs of the next chunk: ``seconds`` the run times so far (see the module docstring)."""
+    if not seconds:
+        return 1
+    per_run = max(float(np.median(seconds)), 1e-6)
+    by_time = max(1, int(CHUNK_SECONDS / per_run))
+    by_tail = max(1, math.ceil(remaining / (4 * max(1, workers))))
+    return max(1, min(by_time, by_tail, MAX_CHUNK))
+
+
 def _run_serial(spec, todo, store, progress, chunk):
     bar = _bar(len(todo), progress)
     try:
@@ -278,15 +311,17 @@ def _run_serial(spec, todo, store, progress, chunk):
             bar.close()
 
 
-def _run_dask(spec, todo, store, progress, chunk, workers, scheduler, log):
+def _local_cluster(n):
     import logging
 
-    from distributed import Client, LocalCluster, as_completed
+    import dask
+    from distributed import LocalCluster
 
-    cluster = None
-    if scheduler is None:
-        n = workers or default_workers()
-        cluster = LocalCluster(
+    opts = {}
+    if dask.config.get("distributed.worker.profile.interval") == "10ms":  # Dask's default
+        opts["distributed.worker.profile.interval"] = PROFILE_INTERVAL
+    with dask.config.set(opts):  # the nanny hands this configuration to its worker
+        return LocalCluster(
             n_workers=n,
             threads_per_worker=1,
             processes=True,
@@ -294,6 +329,16 @@ def _run_dask(spec, todo, store, progress, chunk, workers, scheduler, log):
             dashboard_address="127.0.0.1:0",
             silence_logs=logging.ERROR,
         )
+
+
+def _run_dask(spec, todo, store, progress, chunk, workers, scheduler, log):
+    from collections import deque
+
+    from distributed import Client, as_completed
+
+    cluster = None
+    if scheduler is None:
+        cluster = _local_cluster(workers or default_workers())
         client = Client(cluster)
     else:
         client = Client(scheduler)
@@ -301,15 +346,26 @@ def _run_dask(spec, todo, store, progress, chunk, workers, scheduler, log):
         nworkers = max(1, len(client.scheduler_info().get("workers", {})))
         log(f"Dask dashboard: {client.dashboard_link} ({nworkers} workers)")
         token = uuid.uuid4().hex[:8]
-        chunks = _chunks(todo, _chunk_size(spec, len(todo), nworkers, chunk))
+        fixed = chunk or spec.chunk
+        pending = deque(todo)
+        seconds = deque(maxlen=MAX_CHUNK)  # of the latest runs: they size the next chunks
         futures = {}
-        for ids in chunks:
+        queue = as_completed()
+
+        def submit():
+            size = int(fixed) if fixed else _guided_size(len(pending), nworkers, seconds)
+            ids = [pending.popleft() for _ in range(min(size, len(pending)))]
             key = f"sweep-{spec.fingerprint()}-{token}-{ids[0]}"
-            futures[client.submit(run_chunk, spec, ids, key=key, pure=False)] = ids
+            fut = client.submit(run_chunk, spec, ids, key=key, pure=False)
+            futures[fut] = ids
+            queue.add(fut)
+
+        while pending and len(futures) < IN_FLIGHT * nworkers:
+            submit()
         bar = _bar(len(todo), progress)
         try:
-            for fut in as_completed(list(futures)):
-                ids = futures[fut]
+            for fut in queue:
+                ids = futures.pop(fut)
                 try:
                     rows, series = fut.result()
                 except Exception as exc:  # KilledWorker: every worker that took it died
@@ -320,8 +376,12 @@ def _run_dask(spec, todo, store, progress, chunk, workers, scheduler, log):
                     retried = 0
                 for r in rows:
                     r["retries"] = retried
+                    if r["status"] != "lost":
+                        seconds.append(r["seconds"])
                 store.add(rows, series)
                 fut.release()
+                if pending:
+                    submit()
                 if bar is not None:
                     bar.update(len(ids))
         finally:
