@@ -205,9 +205,7 @@ def _schedstat():
 
 def _busiest_wait(before, after):
     """Seconds the busiest thread (most time on a core in between) waited for a core."""
-    deltas = [
-        (after[t][0] - before.get(t, (0, 0))[0], after[t][1] - before.get(t, (0, 0))[1]) for t in after
-    ]
+    deltas = [(after[t][0] - before.get(t, (0, 0))[0], after[t][1] - before.get(t, (0, 0))[1]) for t in after]
     return max(deltas)[1] * 1e-9 if deltas else 0.0
 
 
@@ -367,7 +365,10 @@ def main(argv=None):
         f"# sweep engine benchmark: {cores} cores, {runs} runs per measurement, {repeats} repetitions, "
         f"load average {load}"
     )
-    print("# each repetition: wall time, the cores this benchmark used (ours) and the neighbours used (others)")
+    print(
+        "# each repetition: wall time, the time waiting for a core, "
+        "the cores this benchmark used (ours) and the neighbours used (others)"
+    )
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.models.split(","):
@@ -380,12 +381,13 @@ def main(argv=None):
     print(
         "| model | run (s) | serial runs/s | engine in-process | "
         + " | ".join(f"{w} worker{'s' if w > 1 else ''}: runs/s (speed-up, efficiency)" for w in ws)
-        + f" | anchor efficiency on {cores} | model / anchor | efficiency on {cores} less the waits for a core: "
-        f"model, anchor | CPU per run in the workers, 1 / {cores} (s) "
+        + f" | anchor efficiency on {cores} | model / anchor "
+        f"| efficiency on {cores} less the waits for a core: model, anchor "
+        f"| CPU per run in the workers, 1 / {cores} (s) "
         "| others (cores) | overhead per run vs serial (ms) | outside the model per run (ms) |"
     )
     print("|---" * (4 + cores + 7) + "|")
-    for name, (got, t_inproc, per_run) in results.items():
+    for name, (got, t_inproc, _per_run) in results.items():
         cells = []
         for w in ws:
             rate = _med([runs / g[w]["t"] for g in got])
