@@ -6,8 +6,9 @@ For the library model (``propagate``) and the FMU model (``Attitude.fmu`` in
 * the serial loop: the same runs in this process (``run_one(spec, k)`` for
   each ``k``, no engine, no Parquet);
 * the engine on a local Dask cluster of 1 .. all cores (the engine's own
-  cluster, started and warmed before: start-up and FMU extraction not
-  counted; the sweep is sent to its scheduler);
+  cluster, started and warmed before: start-up, FMU extraction and the
+  client's first sweep, which imports pyarrow, not counted; the sweep is
+  sent to its scheduler);
 * the anchor: a pure-Python busy loop as long as one run of the model, put
   in place of the model (``run_chunk`` of the engine runs it instead of the
   model, everything else is the engine: chunks, rows, Parquet parts, the
@@ -289,6 +290,14 @@ def _bench_model(name, spec, cores, repeats, tmp):
                 ]
             )
             clusters[w] = (cluster, client)
+            # and the engine's first sweep in this process (pyarrow's import, the first Parquet part)
+            one = spec.with_runs(1)
+            run_sweep(
+                one,
+                scheduler=cluster.scheduler_address,
+                output=Path(tmp) / f"warm-{w}.parquet",
+                progress=False,
+            )
         got = []  # one dict per repetition: config -> measurement
         for r in range(repeats):
             order = ["serial", *range(1, cores + 1)]
