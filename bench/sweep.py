@@ -295,7 +295,7 @@ def _bench_model(name, spec, cores, repeats, tmp):
             run_sweep(
                 one,
                 scheduler=cluster.scheduler_address,
-                output=Path(tmp) / f"warm-{w}.parquet",
+                output=Path(tmp) / f"warm-{spec.fingerprint()}-{w}.parquet",
                 progress=False,
             )
         got = []  # one dict per repetition: config -> measurement
