@@ -192,6 +192,69 @@ def test_vectorized_epochs_refuse_what_the_scalar_parser_refuses(bad):
     assert E.epochs_from_text(["2026-01-01T00:00:00", bad], utc=True)[2] == 1
 
 
+def _random_calendar_epochs(g, count):
+    texts = []
+    for _ in range(count):
+        day = int(g.integers(-700000, 2900000))
+        date = str(np.datetime64("1972-01-01") + day)
+        frac = "".join(str(x) for x in g.integers(0, 10, int(g.integers(0, 41))))
+        texts.append(
+            f"{date}T{int(g.integers(0, 24)):02d}:{int(g.integers(0, 60)):02d}:"
+            f"{int(g.integers(0, 60)):02d}" + (f".{frac}" if frac or g.random() < 0.05 else "")
+        )
+    return texts
+
+
+@pytest.mark.parametrize("utc", [True, False])
+def test_arrow_epochs_agree_with_the_exact_scalar_parser(utc):
+    pa = pytest.importorskip("pyarrow")
+    texts = _random_calendar_epochs(np.random.default_rng(12), 4000)
+    texts += ["0001-01-01T00:00:00", "9999-12-31T23:59:59.999999999999999999999", "2016-12-31T23:59:59."]
+    got = E.parse_epochs_arrow(pa.array(texts, pa.string()), utc=utc)
+    assert got is not None
+    sec, atto, exact = got
+    ref = [E.from_epoch(_Epoch.parse(x, utc=utc)) for x in texts]
+    assert_array_equal(sec, [r[0] for r in ref])
+    assert_array_equal(atto, [r[1] for r in ref])
+    assert_array_equal(exact, [i for i, x in enumerate(texts) if len(x) > 38])
+    # a slice of a longer array (an offset into its buffers) reads the same
+    arr = pa.array(["x"] + texts, pa.string()).slice(1)
+    assert_array_equal(E.parse_epochs_arrow(arr, utc=utc)[0], sec)
+
+
+@pytest.mark.parametrize(
+    "other",
+    [
+        "2016-12-31T23:59:60.25",  # a leap second: the vectorized numpy parser takes it
+        "2017-001T00:00:00.5",  # day of year: likewise
+        "2026-01-01T00:00:00Z",
+        "2023-02-29T00:00:00",
+        "2026-01-01T24:00:00",
+        "2026-01-01T00:60:00",
+        "2026-13-01T00:00:00",
+        "2026-01-01 00:00:00",
+        "2026-01-01T00:00:00.5x",
+        "2026-01-01T00:00:00,5",
+        "2026-01-01T00:00:0",
+        "2026-01-01T00:00+01",
+        "2026-01-01T00:00:00.-5",
+        "+026-01-01T00:00:00",
+        "2026-01-01T00:00:00." + "1" * 60,
+    ],
+)
+def test_arrow_epochs_leave_every_other_form_to_the_numpy_parser(other):
+    """None for anything but valid calendar epochs; the numpy parser agrees with the scalar one on it."""
+    pa = pytest.importorskip("pyarrow")
+    assert E.parse_epochs_arrow(pa.array(["2026-01-01T00:00:00", other], pa.string()), utc=True) is None
+    sec, atto, bad, _ = E.epochs_from_text(["2026-01-01T00:00:00", other], utc=True)
+    try:
+        ref = E.from_epoch(_Epoch.parse(other, utc=True))
+    except ValueError:
+        assert bad == 1
+    else:
+        assert bad == -1 and (sec[1], atto[1]) == ref
+
+
 # ---------------------------------------------------------------------------
 # A killed interpolate leaves no complete-looking output
 # ---------------------------------------------------------------------------

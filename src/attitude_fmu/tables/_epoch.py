@@ -342,3 +342,76 @@ def format_epochs(sec, atto, *, utc, min_decimals=3) -> np.ndarray:
     out[:, 19] = ord(".")
     out[:, 20:] = np.where(np.arange(18) < keep[:, None], frac + 48, 0)
     return out.view("S38").ravel()
+
+
+#: The characters of the calendar form ``YYYY-MM-DDThh:mm:ss`` that are not digits.
+_SEPARATORS = ((4, ord("-")), (7, ord("-")), (10, ord("T")), (13, ord(":")), (16, ord(":")))
+
+
+def parse_epochs_arrow(col, *, utc):
+    """``parse_epochs`` of a pyarrow string array, by pyarrow's kernels, or None.
+
+    Takes the calendar form ``YYYY-MM-DDThh:mm:ss[.d*]`` only (no leap second
+    23:59:60, no day-of-year form, no 'Z': any of those, or any invalid epoch,
+    gives None, and the caller parses the array with :func:`parse_epochs`,
+    which names the row). The characters are checked against the form on the
+    array's bytes (every byte a digit but the separators, each in its place);
+    the date and time of day are pyarrow's ISO 8601 cast to whole seconds,
+    which checks the calendar; the first 18 decimals are read as an integer.
+
+    Returns
+    -------
+    (sec, atto, exact) as :func:`parse_epochs` (without ``bad``), or None.
+    """
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    n = len(col)
+    if n == 0 or col.null_count:
+        return None
+    bufs = col.buffers()
+    off = np.frombuffer(bufs[1], np.int32, count=n + 1, offset=4 * col.offset)
+    lengths = np.diff(off)
+    if int(lengths.min()) < 19 or int(lengths.max()) > MAX_EPOCH_CHARS:
+        return None
+    data = np.frombuffer(bufs[2], np.uint8)[off[0] : off[-1]]
+    starts = off[:-1] - off[0]
+    dotted = lengths > 19
+    # the separators in place and no other byte that is not a digit
+    if np.count_nonzero((data - np.uint8(48)) > 9) != 5 * n + np.count_nonzero(dotted):
+        return None
+    for p, c in _SEPARATORS:
+        if not np.all(data[starts + p] == c):
+            return None
+    if not np.all(data[(starts + 19)[dotted]] == ord(".")):
+        return None
+    try:
+        b = col.cast(pa.binary())
+        whole = pc.binary_slice(b, 0, 19).cast(pa.string())
+        sec = _arrow_int64(pc.cast(pc.cast(whole, pa.timestamp("s")), pa.int64()))
+        if np.any(dotted):
+            frac = pc.utf8_rpad(pc.binary_slice(b, 20, 38).cast(pa.string()), 18, "0")
+            atto = _arrow_int64(pc.cast(frac, pa.int64()))
+        else:
+            atto = np.zeros(n, _D)
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        return None  # an invalid date or time of day, or a leap second
+    ordinal = sec // 86400 + _ORD_1970
+    sec += _ORD_1970 * 86400
+    if utc:
+        sec += np.searchsorted(_LEAP_ORD_A, ordinal, side="left")
+    return sec, atto, np.flatnonzero(lengths > 38)
+
+
+def _arrow_int64(arr) -> np.ndarray:
+    """A pyarrow integer array or chunked array (no nulls) as a new numpy int64 array."""
+    chunks = arr.chunks if hasattr(arr, "chunks") else [arr]
+    out = np.empty(sum(len(c) for c in chunks), _D)
+    i = 0
+    for c in chunks:
+        k = len(c)
+        width = c.type.bit_width // 8
+        dt = {4: np.int32, 8: np.int64}[width]
+        out[i : i + k] = np.frombuffer(c.buffers()[1], dt, count=k, offset=width * c.offset)
+        i += k
+    return out

@@ -614,7 +614,7 @@ def _data_section(f, path, seg, start_line, pos, sink=None):
             block, carry = buf[:cut], buf[cut:]
         if block:
             nlines = block.count(b"\n") + (0 if block.endswith(b"\n") else 1)
-            _data_block(path, block, lineno, ncol, utc, data, seg, start_line)
+            _data_block(path, block, lineno, ncol, utc, data, seg, start_line, nlines)
             lineno += nlines
             if sink is not None and data.n:
                 data.finish(ncol)
@@ -672,57 +672,68 @@ _STOP_RE = re.compile(rb"(?m)^[ \t]*DATA_STOP[ \t]*\r?(?:\n|$)")
 
 def _find_stop(buf):
     """(start of the DATA_STOP line, end of it) in ``buf``, or None."""
-    at = buf.find(b"DATA_STOP")
+    # 'D' is in no data line (a number or an epoch): a one-byte search is the fast one
+    at = buf.find(b"D")
     while at >= 0:
-        line = buf.rfind(b"\n", 0, at) + 1
-        m = _STOP_RE.match(buf, line)
-        if m is not None:
-            return m.start(), m.end()
-        at = buf.find(b"DATA_STOP", at + 9)
+        if buf.startswith(b"DATA_STOP", at):
+            line = buf.rfind(b"\n", 0, at) + 1
+            m = _STOP_RE.match(buf, line)
+            if m is not None:
+                return m.start(), m.end()
+        at = buf.find(b"D", at + 1)
     return None
 
 
-def _data_block(path, block, first_line, ncol, utc, data, seg, start_line):
+#: Bytes that no regular data line holds (only digits, '+-.:', 'T', 'e', 'E', space, newline).
+_LUT_DATA = np.ones(256, bool)
+_LUT_DATA[np.frombuffer(b"0123456789+-.:TeE \n", np.uint8)] = False
+
+
+def _data_block(path, block, first_line, ncol, utc, data, seg, start_line, nlines=None):
     """Parse a block of whole data lines into ``data``: vectorized, else line by line."""
     try:
-        sec, atto, vals, exact = _parse_data_fast(block, ncol, utc)
+        sec, atto, vals, exact = _parse_data_fast(block, ncol, utc, nlines)
     except Irregular:
         _parse_data_lines(path, block, first_line, ncol, utc, data, seg, start_line)
         return
     data.add(sec, atto, vals, first_line, exact)
 
 
-def _parse_data_fast(block, ncol, utc):
+def _parse_data_fast(block, ncol, utc, nlines=None):
     """Regular lines ``EPOCH v1 .. vncol`` (spaces between): arrays, or ``Irregular``."""
     if not block.endswith(b"\n"):
         block += b"\n"
     # pyarrow first, on single-space lines: any other line (a COMMENT, a keyword,
-    # a blank line, a tab) fails its float columns or the epoch parse below
+    # a blank line, a tab, two spaces: an empty field) fails its column count,
+    # its float columns (no nulls) or the epoch parse below
     pacsv = pyarrow_csv()
     got = None
-    if pacsv is not None and not (b"  " in block or b"\n " in block or block[:1] == b" "):
-        got = _pyarrow_data(pacsv, block, ncol)
+    if pacsv is not None:
+        got = _pyarrow_data(pacsv, block, ncol, nlines)
     if got is not None:
-        m, length, vals = got
+        col, vals = got
+        epochs = E.parse_epochs_arrow(col, utc=utc)
+        if epochs is not None:
+            sec, atto, long_rows = epochs
+        else:
+            m, length = _arrow_chars(col)
     else:
         if b"\r" in block:
             block = block.replace(b"\r\n", b"\n")
         if b"\t" in block:
             block = block.replace(b"\t", b" ")
-        if (
-            block[:1] == b"\n"
-            or b"\n\n" in block
-            or b"=" in block
-            or b"COMMENT" in block
-            or b"META_" in block
-            or b"DATA_" in block
-        ):
-            raise Irregular
+        if block[:1] == b"\n" or b"\n\n" in block or _LUT_DATA[np.frombuffer(block, np.uint8)].any():
+            raise Irregular  # a blank line, a keyword, a COMMENT, a word: line by line
         m, length, vals = _numpy_data(block, ncol)
-    sec, atto, bad, long_rows = E.parse_epochs(m, length, utc=utc)
-    if bad >= 0:
-        raise Irregular
-    exact = [(int(r), _Epoch.parse(m[r, : length[r]].tobytes().decode("ascii"), utc=utc)) for r in long_rows]
+        epochs = None
+    if epochs is None:
+        sec, atto, bad, long_rows = E.parse_epochs(m, length, utc=utc)
+        if bad >= 0:
+            raise Irregular
+        texts = [m[r, : length[r]].tobytes() for r in long_rows]
+    else:
+        texts = [col[int(r)].as_py().encode("ascii") for r in long_rows]
+    exact = [(int(r), _Epoch.parse(x.decode("ascii"), utc=utc)) for r, x in zip(long_rows, texts)]
     return sec, atto, vals, exact
 
 
@@ -773,8 +784,8 @@ def _numpy_data(block, ncol):
     return m, length, vals
 
 
-def _pyarrow_data(pacsv, block, ncol):
-    """(epoch chars, lengths, values) of single-space separated lines by pyarrow, or None."""
+def _pyarrow_data(pacsv, block, ncol, nlines=None):
+    """(epoch column (pyarrow strings), values) of single-space separated lines by pyarrow, or None."""
     import pyarrow as pa
 
     names = [f"c{i}" for i in range(ncol + 1)]
@@ -790,28 +801,25 @@ def _pyarrow_data(pacsv, block, ncol):
     except (pa.ArrowException, ValueError):
         return None
     n = tbl.num_rows
-    if n != block.count(b"\n"):
+    if n != (block.count(b"\n") if nlines is None else nlines):
         return None
     vals = np.empty((n, ncol))
     try:
         for c in range(ncol):
-            vals[:, c] = arrow_float64(tbl.column(c + 1))
+            arrow_float64(tbl.column(c + 1), vals[:, c])
     except Irregular:
         return None
-    chunks = tbl.column(0).chunks
-    ms, ls = [], []
-    for ch in chunks:
-        bufs = ch.buffers()
-        off = np.frombuffer(bufs[1], np.int32, count=len(ch) + 1, offset=4 * ch.offset)
-        data = np.frombuffer(bufs[2], np.uint8) if bufs[2] is not None else np.zeros(1, np.uint8)
-        length = (off[1:] - off[:-1]).astype(np.int64)
-        ms.append(_gather(data, off[:-1].astype(np.int64), length))
-        ls.append(length)
-    if len(ms) == 1:
-        return ms[0], ls[0], vals
-    width = max(x.shape[1] for x in ms)
-    m = np.concatenate([np.pad(x, ((0, 0), (0, width - x.shape[1]))) for x in ms])
-    return m, np.concatenate(ls), vals
+    col = tbl.column(0)
+    return (col.chunks[0] if col.num_chunks == 1 else col.combine_chunks()), vals
+
+
+def _arrow_chars(col):
+    """(char matrix, lengths) of a pyarrow string array, for :func:`E.parse_epochs`."""
+    bufs = col.buffers()
+    off = np.frombuffer(bufs[1], np.int32, count=len(col) + 1, offset=4 * col.offset).astype(np.int64)
+    data = np.frombuffer(bufs[2], np.uint8) if bufs[2] is not None else np.zeros(1, np.uint8)
+    length = off[1:] - off[:-1]
+    return _gather(data, off[:-1], length), length
 
 
 def _parse_data_lines(path, block, first_line, ncol, utc, data, seg, start_line):
