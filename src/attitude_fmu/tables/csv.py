@@ -249,13 +249,34 @@ def _read_fast(f, path, pre, scalar_first):
     if not peek.strip():
         raise Irregular  # no rows, or a blank line first: the exact path says so
     lay = _Layout(path, pre.header, pre.header_line, len(peek.split(b",")))
-    cols = None
+    n = _count_rows(f)  # first, so that the arrays are allocated once
+    dest = _Destination(n, lay, scalar_first)
+    done = False
     if pacsv is not None:
-        cols = _columns_pyarrow(pacsv, f, lay)
-    if cols is None:
+        done = _columns_pyarrow(pacsv, f, path, pre, lay, dest.cols)
+    if not done:
         f.seek(first)
-        cols = _columns_numpy(f, path, pre, lay)
-    return _table_of(path, pre, lay, cols, scalar_first)
+        _columns_numpy(f, path, pre, lay, dest.cols)
+    return _table_of(path, pre, lay, dest.cols, scalar_first, assembled=dest)
+
+
+class _Destination:
+    """The arrays a table is read into: ``t``, ``q``, ``w`` and the extra columns.
+
+    ``cols`` lists the file's columns in order, each a view of the array it
+    belongs in (the quaternion columns are views of ``q``, in the order of
+    ``scalar_first``), so that the parsers write every value once, in place.
+    """
+
+    def __init__(self, n, lay, scalar_first):
+        self.t = np.empty(n)
+        self.q = np.empty((n, 4))
+        self.w = np.empty((n, 3)) if lay.has_w else None
+        order = [3, 0, 1, 2] if scalar_first else [0, 1, 2, 3]
+        self.cols = [self.t] + [self.q[:, k] for k in order]
+        if lay.has_w:
+            self.cols += [self.w[:, k] for k in range(3)]
+        self.cols += [np.empty(n) for _ in range(lay.nnum, lay.ncol)]
 
 
 #: Whether pyarrow's streaming reader parses ahead on threads (faster on several
@@ -278,43 +299,44 @@ def _count_rows(f):
     return n + (last != b"\n")
 
 
-def _columns_pyarrow(pacsv, f, lay):
-    """Columns by pyarrow's streaming reader, a batch at a time into arrays allocated once."""
+def _columns_pyarrow(pacsv, f, path, pre, lay, out):
+    """Columns by pyarrow's CSV reader, a block of lines at a time into ``out``; False if it cannot.
+
+    ``out`` lists one array (or view) per column, of the count of rows; each
+    block's table is dropped once copied, so that the memory taken is the
+    arrays plus one block. (pyarrow's streaming reader reads ahead of its
+    consumer without bound: the whole file, in its buffers.)
+    """
     import pyarrow as pa
 
     names = [f"c{i}" for i in range(lay.ncol)]
-    n = _count_rows(f)
-    out = [np.empty(n) for _ in range(lay.ncol)]
+    opts = dict(
+        read_options=pacsv.ReadOptions(column_names=names, use_threads=_ARROW_THREADS),
+        parse_options=pacsv.ParseOptions(delimiter=",", ignore_empty_lines=False),
+        convert_options=pacsv.ConvertOptions(
+            column_types={c: pa.float64() for c in names}, quoted_strings_can_be_null=False
+        ),
+    )
+    n = out[0].size
     i = 0
     try:
-        reader = pacsv.open_csv(
-            f,
-            read_options=pacsv.ReadOptions(
-                column_names=names, block_size=1 << 22, use_threads=_ARROW_THREADS
-            ),
-            parse_options=pacsv.ParseOptions(delimiter=","),
-            convert_options=pacsv.ConvertOptions(
-                column_types={c: pa.float64() for c in names}, quoted_strings_can_be_null=False
-            ),
-        )
-        for batch in reader:
-            j = i + batch.num_rows
+        for _, block in blocks(f, path, pre.data_line):
+            tbl = pacsv.read_csv(pa.py_buffer(block), **opts)
+            j = i + tbl.num_rows
             if j > n:
-                return None
+                return False
             for c in range(lay.ncol):
-                arrow_float64(batch.column(c), out[c][i:j])
+                arrow_float64(tbl.column(c), out[c][i:j])
             i = j
+            del tbl
     except (pa.ArrowInvalid, pa.ArrowException, ValueError, Irregular):
-        return None  # the numpy path takes it (and names the line of any error)
-    if i != n:
-        return None  # blank lines, which pyarrow skips: the exact path numbers the lines
-    return out
+        return False  # the numpy path takes it (and names the line of any error)
+    return i == n
 
 
-def _columns_numpy(f, path, pre, lay):
-    """Columns (list of float64 arrays) by numpy, a block at a time."""
-    n = _count_rows(f)  # first, so that the arrays are allocated once
-    out = [np.empty(n) for _ in range(lay.ncol)]
+def _columns_numpy(f, path, pre, lay, out):
+    """Columns by numpy, a block at a time, into ``out`` (one array or view per column)."""
+    n = out[0].size
     i = 0
     for _, block in blocks(f, path, pre.data_line):
         v = parse_block(block, lay.ncol, b",")
@@ -326,25 +348,31 @@ def _columns_numpy(f, path, pre, lay):
         i = j
     if i != n:
         raise Irregular
-    return out
 
 
-def _table_of(path, pre, lay, cols, scalar_first):
-    """The table from checked-or-not columns; anything wrong is ``Irregular``."""
+def _table_of(path, pre, lay, cols, scalar_first, assembled=None):
+    """The table from checked-or-not columns; anything wrong is ``Irregular``.
+
+    ``assembled``: the :class:`_Destination` that ``cols`` are views of (else
+    the columns are copied into ``t``, ``q`` and ``w``).
+    """
     n = cols[0].size
     if n == 0:
         raise Irregular
-    t = cols[0]
-    order = [2, 3, 4, 1] if scalar_first else [1, 2, 3, 4]
-    q = np.empty((n, 4))
-    for k, c in enumerate(order):
-        q[:, k] = cols[c]
-    w = None
-    if lay.has_w:
-        w = np.empty((n, 3))
-        for k in range(3):
-            w[:, k] = cols[5 + k]
-    if not (np.isfinite(t).all() and np.isfinite(q).all() and (w is None or np.isfinite(w).all())):
+    if assembled is not None:
+        t, q, w = assembled.t, assembled.q, assembled.w
+    else:
+        t = cols[0]
+        order = [2, 3, 4, 1] if scalar_first else [1, 2, 3, 4]
+        q = np.empty((n, 4))
+        for k, c in enumerate(order):
+            q[:, k] = cols[c]
+        w = None
+        if lay.has_w:
+            w = np.empty((n, 3))
+            for k in range(3):
+                w[:, k] = cols[5 + k]
+    if not (_all_finite(t) and _all_finite(q) and (w is None or _all_finite(w))):
         raise Irregular
     columns = {}
     for c in range(lay.nnum, lay.ncol):
@@ -398,13 +426,24 @@ def _table_of(path, pre, lay, cols, scalar_first):
     )
 
 
+#: Rows a whole-array check or conversion takes at a time (its temporaries stay small).
+_ROWS = 1 << 16
+
+
+def _all_finite(a) -> bool:
+    """``np.isfinite(a).all()``, a block of rows at a time."""
+    return all(np.isfinite(a[i : i + _ROWS]).all() for i in range(0, len(a), _ROWS))
+
+
 def _unit(q):
     """Unit quaternions (in place of ``q``), refusing what ``as_quaternion`` refuses."""
-    n = np.sqrt(np.einsum("ij,ij->i", q, q))
     tol = Q.NORM_TOLERANCE
-    if not np.all(np.abs(n - 1.0) <= tol) or not np.all(n > 0.0):
-        raise ValueError("norm")
-    q /= n[:, None]
+    for i in range(0, len(q), _ROWS):
+        b = q[i : i + _ROWS]
+        n = np.sqrt(np.einsum("ij,ij->i", b, b))
+        if not np.all(np.abs(n - 1.0) <= tol) or not np.all(n > 0.0):
+            raise ValueError("norm")
+        b /= n[:, None]
     return q
 
 
