@@ -270,6 +270,10 @@ def from_epoch(e: _Epoch):
     return whole, atto
 
 
+#: Rows computed at a time by :func:`seconds_between` (its temporaries stay small).
+_ROWS = 1 << 16
+
+
 def seconds_between(sec, atto, sec0, atto0):
     """float64 seconds from ``(sec0, atto0)`` to each ``(sec, atto)``, correctly rounded.
 
@@ -277,6 +281,17 @@ def seconds_between(sec, atto, sec0, atto0):
     the rare results within 0.004 ulp of a rounding midpoint are recomputed
     exactly (and all of them where ``long double`` is only a double).
     """
+    sec = np.asarray(sec, _D)
+    atto = np.asarray(atto, _D)
+    if sec.ndim != 1 or sec.size <= _ROWS:
+        return _seconds_between(sec, atto, sec0, atto0)
+    out = np.empty(sec.shape)
+    for i in range(0, sec.size, _ROWS):
+        out[i : i + _ROWS] = _seconds_between(sec[i : i + _ROWS], atto[i : i + _ROWS], sec0, atto0)
+    return out
+
+
+def _seconds_between(sec, atto, sec0, atto0):
     ds = np.asarray(sec, _D) - _D(sec0)
     da = np.asarray(atto, _D) - _D(atto0)
     if _LD_EXACT:

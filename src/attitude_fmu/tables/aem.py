@@ -25,7 +25,7 @@ from ._text import (
     quote,
     text_lines,
 )
-from .csv import _check_rows, _unit
+from .csv import _ROWS, _all_finite, _check_rows, _unit
 
 _HEADER_KEYS = {"CCSDS_AEM_VERS", "CLASSIFICATION", "CREATION_DATE", "ORIGINATOR", "MESSAGE_ID"}
 _META_KEYS = {
@@ -492,11 +492,16 @@ def _resolve_frame(path, line, value, a, b, key):
 
 
 class _Data:
-    """The data lines of a segment as arrays: epochs (sec, atto), values, and their line numbers."""
+    """The data lines of a segment as arrays: epochs (sec, atto), values, and their line numbers.
+
+    The values are kept as ``q4`` (N, 4), the quaternion as written, and
+    ``rest`` (N, ncol - 4), the rates or derivatives (None without), so that
+    the table's arrays are made from them in place.
+    """
 
     def __init__(self, capacity=0, ncol=0):
         self.parts = []  # (first row, line numbers (n,) or first line int, n)
-        self.sec, self.atto, self.vals = [], [], []
+        self.sec, self.atto, self.q4, self.rest = [], [], [], []
         self.exact = {}  # row -> _Epoch, for epochs with more than 18 decimals
         self.comments = []
         self.n = 0
@@ -504,7 +509,8 @@ class _Data:
         if capacity:
             self.sec = np.empty(capacity, np.int64)
             self.atto = np.empty(capacity, np.int64)
-            self.vals = np.empty((capacity, ncol))
+            self.q4 = np.empty((capacity, 4))
+            self.rest = np.empty((capacity, ncol - 4)) if ncol > 4 else None
 
     def add(self, sec, atto, vals, lines, exact=()):
         self.parts.append((self.n, lines, len(sec)))
@@ -514,17 +520,22 @@ class _Data:
             a, b = self.n, self.n + len(sec)
             if b > self.capacity:  # pragma: no cover - the count is an upper bound
                 raise AssertionError("more data lines than counted")
-            self.sec[a:b], self.atto[a:b], self.vals[a:b] = sec, atto, vals
+            self.sec[a:b], self.atto[a:b], self.q4[a:b] = sec, atto, vals[:, :4]
+            if self.rest is not None:
+                self.rest[a:b] = vals[:, 4:]
         else:
             self.sec.append(sec)
             self.atto.append(atto)
-            self.vals.append(vals)
+            self.q4.append(vals[:, :4])
+            self.rest.append(vals[:, 4:])
         self.n += len(sec)
 
     def finish(self, ncol):
         if self.capacity:
             n = self.n
-            self.sec, self.atto, self.vals = self.sec[:n], self.atto[:n], self.vals[:n]
+            self.sec, self.atto, self.q4 = self.sec[:n], self.atto[:n], self.q4[:n]
+            if self.rest is not None:
+                self.rest = self.rest[:n]
             return
 
         def cat(xs, dt, shape):
@@ -532,7 +543,13 @@ class _Data:
 
         self.sec = cat(self.sec, np.int64, (0,))
         self.atto = cat(self.atto, np.int64, (0,))
-        self.vals = cat(self.vals, np.float64, (0, ncol))
+        self.q4 = cat(self.q4, np.float64, (0, 4))
+        self.rest = cat(self.rest, np.float64, (0, ncol - 4)) if ncol > 4 else None
+
+    def vals(self, rows=slice(None)):
+        """The values of ``rows`` as written, (k, ncol) (a copy)."""
+        q = self.q4[rows]
+        return q if self.rest is None else np.concatenate([q, self.rest[rows]], axis=1)
 
     def __getitem__(self, k):
         """Line number of row ``k``."""
@@ -906,13 +923,20 @@ def _segment_table(path, seg, version, head, epoch0, body_frame, strict=True, ct
             lines["STOP_TIME"],
             f"STOP_TIME {quote(meta['STOP_TIME'])} is before START_TIME {quote(meta['START_TIME'])}.",
         )
-    sec, atto, vals = data.sec, data.atto, data.vals
+    sec, atto = data.sec, data.atto
     n = sec.size
-    if not np.all(np.isfinite(vals)):
-        r, c = np.argwhere(~np.isfinite(vals))[0]
-        _fail(
-            path, data[r], f"value {c + 1} ({names.split()[c]}) is {vals[r, c]!r}; expected a finite number."
-        )
+    for i in range(0, n, _ROWS):
+        if not (
+            _all_finite(data.q4[i : i + _ROWS])
+            and (data.rest is None or _all_finite(data.rest[i : i + _ROWS]))
+        ):
+            block = data.vals(slice(i, i + _ROWS))
+            r, c = np.argwhere(~np.isfinite(block))[0]
+            _fail(
+                path,
+                data[i + r],
+                f"value {c + 1} ({names.split()[c]}) is {block[r, c]!r}; expected a finite number.",
+            )
     # strictly increasing epochs
     if ctx is not None and ctx["prev"] is not None:
         ps, pa_ = ctx["prev"]
@@ -1027,17 +1051,17 @@ def _segment_table(path, seg, version, head, epoch0, body_frame, strict=True, ct
     # --- conventions -> ours -------------------------------------------------
     first = meta.get("QUATERNION_TYPE", "LAST").upper() == "FIRST"
     order = [1, 2, 3, 0] if first else [0, 1, 2, 3]
-    q_file = vals[:, order]
+    q_file = data.q4[:, order] if first else data.q4  # made the table's q in place
     a_name, b_name = meta["REF_FRAME_A"].strip(), meta["REF_FRAME_B"].strip()
     direction = meta.get("ATTITUDE_DIR", "A2B").upper()
     src, dst = ("A", "B") if direction == "A2B" else ("B", "A")
     body = _body_frame_of(path, lines, a_name, b_name, body_frame)
     name = {"A": a_name, "B": b_name}
-    norms = np.sqrt(np.einsum("ij,ij->i", q_file, q_file))
+    norms = np.sqrt(np.einsum("ij,ij->i", q_file, q_file)) if at == "QUATERNION/DERIVATIVE" else None
     try:
-        qn = _unit(q_file)  # in place
+        qn = _unit(q_file)  # in place (a block of rows at a time: the bad row's block is untouched)
     except ValueError:
-        _check_rows(path, rows_lines, t, vals[:, order])  # names the line
+        _check_rows(path, rows_lines, t, q_file)  # names the line
         raise
     # q_sd: attitude of dst relative to src, v_src = R(q_sd) v_dst
     if body == dst:
@@ -1047,22 +1071,22 @@ def _segment_table(path, seg, version, head, epoch0, body_frame, strict=True, ct
         q, conj = qn, True
     w = None
     if at == "QUATERNION/DERIVATIVE":
-        qdot = vals[:, 4:8][:, order] / norms[:, None]
+        qdot = data.rest[:, order] / norms[:, None]
         if conj:
             qdot = Q.conjugate(qdot)
         w = Q.rate_from_derivative(q, qdot)
     elif at in ("QUATERNION/ANGVEL", "QUATERNION/RATE"):
         key = "ANGVEL_FRAME" if "ANGVEL_FRAME" in meta else "RATE_FRAME"
         frame = _resolve_frame(path, lines[key], meta[key], a_name, b_name, key)
-        omega = np.radians(vals[:, 4:7])  # of dst relative to src, in `frame` axes, rad/s
+        omega = np.radians(data.rest, out=data.rest)  # of dst relative to src, in `frame` axes, rad/s
         if conj:
-            omega = -omega  # of body (= src) relative to the reference (= dst)
+            np.negative(omega, out=omega)  # of body (= src) relative to the reference (= dst)
         if frame == body:
             w = omega
         else:
             w = Q.rotate(Q.conjugate(q), omega)  # reference axes -> body axes
-    del vals, sec, atto  # the parsed columns: released before the table is returned
-    data.sec = data.atto = data.vals = None
+    del sec, atto  # the parsed columns: released before the table is returned
+    data.sec = data.atto = data.q4 = data.rest = None
     method, degree = _map_method(
         meta.get("INTERPOLATION_METHOD"),
         int(meta["INTERPOLATION_DEGREE"]) if "INTERPOLATION_DEGREE" in meta else None,
