@@ -7,6 +7,7 @@ degree conversion) and the quaternions to their normalization (an ulp or two).
 """
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -133,6 +134,59 @@ def test_engines_write_files_that_read_the_same(tmp_path, ext, monkeypatch):
         assert_array_equal(r.t, reads[0].t)
         assert_array_equal(r.q, reads[0].q)
         assert_array_equal(r.w, reads[0].w)
+
+
+def _aem_lines(path):
+    text = path.read_text()
+    head, rest = text.split("DATA_START\n", 1)
+    body, tail = rest.split("DATA_STOP", 1)
+    return head + "DATA_START\n", body.splitlines(), "DATA_STOP" + tail
+
+
+@pytest.mark.parametrize(
+    "spacing",
+    [
+        lambda ln: "  " + ln.replace(" ", "   "),  # leading and repeated spaces
+        lambda ln: ln.replace(" ", "\t") + " ",  # tabs, a trailing space
+        lambda ln: ln + "\r",  # CRLF
+    ],
+)
+def test_aem_whitespace_takes_the_columnar_path(tmp_path, engine, spacing, monkeypatch):
+    """Any spacing the standard allows is read by the block parser (not line by line), the same."""
+    tab = coning_table(70_000)  # more than one 4 MiB block
+    src = write_table(tab, tmp_path / "a.aem")
+    head, body, tail = _aem_lines(src)
+    odd = tmp_path / "b.aem"
+    odd.write_text(head + "".join(spacing(ln) + "\n" for ln in body) + tail)
+    _no_line_by_line(monkeypatch)
+    back = read_table(odd)
+    assert_array_equal(back.t, tab.t)
+    assert_array_equal(back.q, read_table(src).q)
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda ln: ln.rsplit(" ", 1)[0], "got 6 value(s) after the epoch"),
+        (lambda ln: ln.replace("T", "X", 1), "bad epoch"),
+        (lambda ln: ln.replace(" ", " nan ", 1).rsplit(" ", 1)[0], "expected a finite number"),
+        (lambda ln: "COMMENT " + ln, None),  # allowed: kept, and the line's sample is gone
+    ],
+)
+def test_aem_error_deep_in_a_block_names_its_line(tmp_path, engine, damage, message):
+    tab = coning_table(70_000)
+    head, body, tail = _aem_lines(write_table(tab, tmp_path / "a.aem"))
+    row = 61_234  # in the second 4 MiB block
+    body[row] = damage(body[row])
+    bad = tmp_path / "bad.aem"
+    bad.write_text(head + "\n".join(body) + "\n" + tail)
+    line = head.count("\n") + row + 1
+    if message is None:
+        back = read_table(bad)
+        assert len(back) == len(tab) - 1 and back.metadata["COMMENT"][-1] == body[row][8:]
+        return
+    with pytest.raises(ValueError, match=f"line {line}: .*{re.escape(message)}"):
+        read_table(bad)
 
 
 def test_random_times_round_trip_through_aem_epochs(tmp_path, engine):

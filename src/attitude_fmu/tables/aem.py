@@ -701,9 +701,8 @@ def _find_stop(buf):
     return None
 
 
-#: Bytes that no regular data line holds (only digits, '+-.:', 'T', 'e', 'E', space, newline).
-_LUT_DATA = np.ones(256, bool)
-_LUT_DATA[np.frombuffer(b"0123456789+-.:TeE \n", np.uint8)] = False
+#: The bytes of regular data lines (any other: a keyword, a COMMENT, a word).
+_DATA_BYTES = b"0123456789+-.:TeE \n"
 
 
 def _data_block(path, block, first_line, ncol, utc, data, seg, start_line, nlines=None):
@@ -739,7 +738,7 @@ def _parse_data_fast(block, ncol, utc, nlines=None):
             block = block.replace(b"\r\n", b"\n")
         if b"\t" in block:
             block = block.replace(b"\t", b" ")
-        if block[:1] == b"\n" or b"\n\n" in block or _LUT_DATA[np.frombuffer(block, np.uint8)].any():
+        if block[:1] == b"\n" or b"\n\n" in block or block.translate(None, _DATA_BYTES):
             raise Irregular  # a blank line, a keyword, a COMMENT, a word: line by line
         m, length, vals = _numpy_data(block, ncol)
         epochs = None
@@ -766,35 +765,41 @@ def _gather(data, starts, length):
 
 
 def _numpy_data(block, ncol):
+    """(epoch chars, lengths, values) of lines ``EPOCH v1 .. vncol`` by numpy, or ``Irregular``.
+
+    Spaces separate the fields (any number; tabs and CR are replaced before).
+    The arrays made are of the size of the block's whitespace and epochs, not
+    of its bytes (besides one copy of the block).
+    """
     a = np.frombuffer(block, np.uint8)
     nl = np.flatnonzero(a == 10)
     n = nl.size
     starts = np.r_[0, nl[:-1] + 1]
-    if int(np.max(nl - starts)) > MAX_LINE:
+    if n == 0 or int(np.max(nl - starts)) > MAX_LINE:
         raise Irregular
-    space = (a == 32) | (a == 10)
-    nonsp = np.flatnonzero(~space)
-    k = np.searchsorted(nonsp, starts)
-    if np.any(k >= nonsp.size):
+    sp = np.flatnonzero((a == 32) | (a == 10))  # the whitespace (about ncol + 1 per line)
+    after = sp + 1
+    after = after[after < a.size]
+    tstart = after[(a[after] != 32) & (a[after] != 10)]  # a token starts after whitespace
+    if a[0] != 32:
+        tstart = np.r_[0, tstart]
+    # the epoch: each line's first token, which must start the line's text
+    k = np.searchsorted(tstart, starts)
+    if np.any(k >= tstart.size):
         raise Irregular
-    s0 = nonsp[k]  # epoch start
+    s0 = tstart[k]
     if np.any(s0 >= nl):
         raise Irregular  # a blank line
-    sp = np.flatnonzero(space)
-    e0 = sp[np.searchsorted(sp, s0)]  # epoch end
+    per_line = np.diff(np.searchsorted(tstart, nl), prepend=0)
+    if np.any(per_line != ncol + 1):
+        raise Irregular
+    e0 = sp[np.searchsorted(sp, s0)]  # the epoch's end
     length = e0 - s0
     m = _gather(a, s0, length)
-    # the values: the line with its epoch blanked
+    # the values: the block with its epochs blanked
     b = a.copy()
-    mark = np.zeros(a.size + 1, np.int64)
-    np.add.at(mark, s0, 1)
-    np.add.at(mark, e0, -1)
-    b[np.cumsum(mark[:-1]) > 0] = 32
-    tok = (b != 32) & (b != 10)
-    tstart = np.flatnonzero(tok & ~np.r_[False, tok[:-1]])
-    per_line = np.diff(np.searchsorted(tstart, nl), prepend=0)
-    if np.any(per_line != ncol):
-        raise Irregular
+    first = np.cumsum(length) - length
+    b[np.repeat(s0 - first, length) + np.arange(int(length.sum()))] = 32
     vals = parse_block(b.tobytes(), ncol, b" ")
     if vals.shape != (n, ncol):
         raise Irregular
