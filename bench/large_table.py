@@ -2,8 +2,10 @@
 
     .venv/bin/python bench/large_table.py                 # 10^4, 10^5, 10^6 rows
     .venv/bin/python bench/large_table.py --quick         # 10^4, 3x10^4, 10^5 rows
-    .venv/bin/python bench/large_table.py --sizes 1000000 # one size
-    .venv/bin/python bench/large_table.py --huge          # adds 10^7 rows (~1.5 GB of files)
+    .venv/bin/python bench/large_table.py --sizes 1e6     # one size
+    .venv/bin/python bench/large_table.py --sizes 1e4,1e5,1e6,1e7 --engines ours,pyarrow
+                                                          # a sweep to 10^7 (~1.6 GB per file)
+    .venv/bin/python bench/large_table.py --huge          # adds 10^7 rows
 
 Data: the coning motion (spin about body z coning about reference z) with
 body rates, 0.1 s apart: 8 float64 per row (t, q, w), 64 B/row of arrays.
@@ -21,9 +23,14 @@ bytes of the arrays returned. In the same run, for the same files:
   (``float_format=None``: shortest repr), skipped when pandas is missing.
 
 Printed: seconds (best of ``--repeat``), the ratios the goals are stated in
-(ours / pyarrow for CSV; our AEM / our CSV), memory per array byte, and the
-scaling of each time against the smallest size (time ratio / size ratio:
-1.00 is linear). No threshold is asserted: this prints figures.
+(ours / pyarrow for CSV; our AEM / our CSV), memory per array byte, and, for
+the sizes swept, the time per row (ns) and the peak memory per row (B) of
+each size, and the scaling of each time against the smallest size (time
+ratio / size ratio: 1.00 is linear). ``--engines`` picks among ``ours``
+(with pyarrow), ``numpy`` (ours without it), ``pyarrow`` and ``pandas``
+(the last two: the anchors). The files are written to a temporary
+directory (``--dir``) and removed after each size. No threshold is
+asserted: this prints figures.
 """
 
 from __future__ import annotations
@@ -163,23 +170,39 @@ def available(mod):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="10^4, 3x10^4, 10^5 rows")
-    ap.add_argument("--sizes", type=int, nargs="+", help="row counts (the first is the anchor)")
+    ap.add_argument(
+        "--sizes", nargs="+", help="row counts, e.g. 1e4,1e5,1e6 (the first is the anchor of the scaling)"
+    )
     ap.add_argument("--huge", action="store_true", help="add 10^7 rows")
     ap.add_argument("--repeat", type=int, default=2, help="runs per figure (best is kept)")
+    ap.add_argument(
+        "--engines", help="comma separated: ours, numpy, pyarrow, pandas (default: all installed)"
+    )
+    ap.add_argument("--dir", help="where the files go (default: a new temporary directory)")
     args = ap.parse_args(argv)
-    sizes = args.sizes or ([10_000, 30_000, 100_000] if args.quick else [10_000, 100_000, 1_000_000])
-    if args.huge:
+    sizes = parse_sizes(args.sizes) if args.sizes else None
+    sizes = sizes or ([10_000, 30_000, 100_000] if args.quick else [10_000, 100_000, 1_000_000])
+    if args.huge and 10_000_000 not in sizes:
         sizes = sizes + [10_000_000]
     have_pa, have_pd = available("pyarrow"), available("pandas")
     engines = ["ours", "numpy"] if have_pa else ["numpy"]
     anchors = (["pyarrow"] if have_pa else []) + (["pandas"] if have_pd else [])
+    if args.engines:
+        want = [e.strip() for e in args.engines.split(",") if e.strip()]
+        unknown = set(want) - {"ours", "numpy", "pyarrow", "pandas"}
+        if unknown:
+            ap.error(f"unknown engines {sorted(unknown)}; expected ours, numpy, pyarrow, pandas")
+        engines = [e for e in engines if e in want]
+        anchors = [e for e in anchors if e in want]
+        if not engines:
+            ap.error("--engines must name ours or numpy")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(
         f"# {platform.node()} {platform.machine()}, {os.cpu_count()} cpus, load {load:.2f}, "
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; python {platform.python_version()}"
         f"; engines {engines}, anchors {anchors or 'none (pip install pyarrow pandas)'}"
     )
-    tmp = tempfile.mkdtemp(prefix="attitude_fmu_bench_")
+    tmp = tempfile.mkdtemp(prefix="attitude_fmu_bench_", dir=args.dir)
     rows = {}
     try:
         for n in sizes:
@@ -206,8 +229,22 @@ def main(argv=None):
             report_size(n, r, engines, anchors)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    report_per_row(rows, sizes, engines, anchors)
     report_scaling(rows, sizes, engines)
     return 0
+
+
+def parse_sizes(items):
+    """Row counts from ``["1e4,1e5", "1000000"]``."""
+    out = []
+    for item in items:
+        for x in item.split(","):
+            if x.strip():
+                v = float(x)
+                if v < 1 or v != int(v):
+                    raise SystemExit(f"--sizes: {x!r} is not a positive row count")
+                out.append(int(v))
+    return out
 
 
 def report_size(n, r, engines, anchors):
@@ -219,7 +256,7 @@ def report_size(n, r, engines, anchors):
             x = r.get((op, "csv", e))
             cells.append(f"{x['time']:10.3f}" if x else f"{'-':>10s}")
         ratio = ""
-        if "pyarrow" in anchors:
+        if "pyarrow" in anchors and (op, "csv", "pyarrow") in r:
             pa_t = r[(op, "csv", "pyarrow")]["time"]
             ratio = "  ".join(f"{e}/pyarrow {r[(op, 'csv', e)]['time'] / pa_t:.2f}x" for e in engines)
         print(f"{op + ' CSV':<14s} " + " ".join(cells) + "   " + ratio)
@@ -247,6 +284,25 @@ def report_size(n, r, engines, anchors):
     if ("read", "ourcsv", "pandas") in r:
         print(f"  pandas reading our CSV: {r[('read', 'ourcsv', 'pandas')]['time']:.3f} s")
     sys.stdout.flush()
+
+
+def report_per_row(rows, sizes, engines, anchors):
+    """Time per row (ns) and peak memory while reading per row (B), size by size."""
+    keys = [(op, fmt, e) for e in engines for fmt in ("csv", "aem") for op in ("read", "write")]
+    keys += [(op, "csv", e) for e in anchors for op in ("read", "write")]
+    print("\n## per row: time (ns/row) and, for reads, peak memory (B/row; the arrays: 64 B/row)")
+    print(f"{'rows':>11s} " + " ".join(f"{op[0]}{fmt}:{e[:2]:>2s}".rjust(13) for op, fmt, e in keys))
+    for n in sizes:
+        cells = []
+        for key in keys:
+            x = rows[n].get(key)
+            if x is None:
+                cells.append(f"{'-':>13s}")
+            elif "peak" in x:
+                cells.append(f"{x['time'] / n * 1e9:6.0f} {x['peak'] / n:4.0f} B".rjust(13))
+            else:
+                cells.append(f"{x['time'] / n * 1e9:6.0f}".rjust(13))
+        print(f"{n:>11,d} " + " ".join(cells))
 
 
 def report_scaling(rows, sizes, engines):
