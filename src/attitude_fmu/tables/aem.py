@@ -1396,9 +1396,7 @@ class AemWriter:
 
             import pyarrow as pa
 
-            tbl = pa.table(
-                {"e": pa.array(texts).cast(pa.string()), **{f"c{i}": c for i, c in enumerate(cols)}}
-            )
+            tbl = pa.table({"e": _arrow_strings(texts), **{f"c{i}": c for i, c in enumerate(cols)}})
             buf = io.BytesIO()
             pacsv.write_csv(
                 tbl,
@@ -1413,6 +1411,19 @@ class AemWriter:
         return "".join(
             f"{e} {ln.replace(',', ' ')}\n" for e, ln in zip((x.decode() for x in texts.tolist()), lines)
         ).encode("ascii")
+
+
+def _arrow_strings(texts):
+    """A pyarrow string array of a NUL-padded ``S`` array (ASCII), made from its bytes."""
+    import pyarrow as pa
+
+    n = texts.size
+    m = texts.view(np.uint8).reshape(n, texts.dtype.itemsize)
+    keep = m != 0
+    offsets = np.zeros(n + 1, np.int32)
+    np.cumsum(keep.sum(axis=1), out=offsets[1:])
+    data = m[keep]
+    return pa.StringArray.from_buffers(n, pa.py_buffer(offsets), pa.py_buffer(data))
 
 
 def _shortest_digits(t):
