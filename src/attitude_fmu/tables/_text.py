@@ -88,8 +88,11 @@ def decode(raw, path, lineno) -> str:
         ) from None
 
 
-def blocks(f, path, first_line):
-    """Blocks of whole lines of the rest of ``f``: yields (first line number, bytes ending in \\n)."""
+def blocks(f, path, first_line, numbered=True):
+    """Blocks of whole lines of the rest of ``f``: yields (first line number, bytes ending in \\n).
+
+    ``numbered=False`` yields None for the line numbers (saves a count of each block).
+    """
     carry = b""
     lineno = first_line
     while True:
@@ -98,7 +101,7 @@ def blocks(f, path, first_line):
             if carry:
                 if len(carry) > MAX_LINE:
                     raise Irregular
-                yield lineno, carry if carry.endswith(b"\n") else carry + b"\n"
+                yield (lineno if numbered else None), carry if carry.endswith(b"\n") else carry + b"\n"
             return
         data = carry + chunk if carry else chunk
         cut = data.rfind(b"\n") + 1
@@ -108,8 +111,9 @@ def blocks(f, path, first_line):
             carry = data
             continue
         block, carry = data[:cut], data[cut:]
-        yield lineno, block
-        lineno += block.count(b"\n")
+        yield (lineno if numbered else None), block
+        if numbered:
+            lineno += block.count(b"\n")
 
 
 def parse_block(block: bytes, ncol: int, sep: bytes) -> np.ndarray:

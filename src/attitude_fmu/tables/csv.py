@@ -320,7 +320,7 @@ def _columns_pyarrow(pacsv, f, path, pre, lay, out):
     n = out[0].size
     i = 0
     try:
-        for _, block in blocks(f, path, pre.data_line):
+        for _, block in blocks(f, path, pre.data_line, numbered=False):
             tbl = pacsv.read_csv(pa.py_buffer(block), **opts)
             j = i + tbl.num_rows
             if j > n:
@@ -338,7 +338,7 @@ def _columns_numpy(f, path, pre, lay, out):
     """Columns by numpy, a block at a time, into ``out`` (one array or view per column)."""
     n = out[0].size
     i = 0
-    for _, block in blocks(f, path, pre.data_line):
+    for _, block in blocks(f, path, pre.data_line, numbered=False):
         v = parse_block(block, lay.ncol, b",")
         j = i + len(v)
         if j > n:
