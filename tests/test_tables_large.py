@@ -7,6 +7,7 @@ degree conversion) and the quaternions to their normalization (an ulp or two).
 """
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -135,6 +136,59 @@ def test_engines_write_files_that_read_the_same(tmp_path, ext, monkeypatch):
         assert_array_equal(r.w, reads[0].w)
 
 
+def _aem_lines(path):
+    text = path.read_text()
+    head, rest = text.split("DATA_START\n", 1)
+    body, tail = rest.split("DATA_STOP", 1)
+    return head + "DATA_START\n", body.splitlines(), "DATA_STOP" + tail
+
+
+@pytest.mark.parametrize(
+    "spacing",
+    [
+        lambda ln: "  " + ln.replace(" ", "   "),  # leading and repeated spaces
+        lambda ln: ln.replace(" ", "\t") + " ",  # tabs, a trailing space
+        lambda ln: ln + "\r",  # CRLF
+    ],
+)
+def test_aem_whitespace_takes_the_columnar_path(tmp_path, engine, spacing, monkeypatch):
+    """Any spacing the standard allows is read by the block parser (not line by line), the same."""
+    tab = coning_table(70_000)  # more than one 4 MiB block
+    src = write_table(tab, tmp_path / "a.aem")
+    head, body, tail = _aem_lines(src)
+    odd = tmp_path / "b.aem"
+    odd.write_text(head + "".join(spacing(ln) + "\n" for ln in body) + tail)
+    _no_line_by_line(monkeypatch)
+    back = read_table(odd)
+    assert_array_equal(back.t, tab.t)
+    assert_array_equal(back.q, read_table(src).q)
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda ln: ln.rsplit(" ", 1)[0], "got 6 value(s) after the epoch"),
+        (lambda ln: ln.replace("T", "X", 1), "bad epoch"),
+        (lambda ln: ln.replace(" ", " nan ", 1).rsplit(" ", 1)[0], "expected a finite number"),
+        (lambda ln: "COMMENT " + ln, None),  # allowed: kept, and the line's sample is gone
+    ],
+)
+def test_aem_error_deep_in_a_block_names_its_line(tmp_path, engine, damage, message):
+    tab = coning_table(70_000)
+    head, body, tail = _aem_lines(write_table(tab, tmp_path / "a.aem"))
+    row = 61_234  # in the second 4 MiB block
+    body[row] = damage(body[row])
+    bad = tmp_path / "bad.aem"
+    bad.write_text(head + "\n".join(body) + "\n" + tail)
+    line = head.count("\n") + row + 1
+    if message is None:
+        back = read_table(bad)
+        assert len(back) == len(tab) - 1 and back.metadata["COMMENT"][-1] == body[row][8:]
+        return
+    with pytest.raises(ValueError, match=f"line {line}: .*{re.escape(message)}"):
+        read_table(bad)
+
+
 def test_random_times_round_trip_through_aem_epochs(tmp_path, engine):
     """Times of every magnitude (1e-9 .. 1e8 s, leap seconds crossed) come back bit for bit."""
     g = np.random.default_rng(7)
@@ -190,6 +244,69 @@ def test_vectorized_epochs_refuse_what_the_scalar_parser_refuses(bad):
     with pytest.raises(ValueError):
         _Epoch.parse(bad, utc=True)
     assert E.epochs_from_text(["2026-01-01T00:00:00", bad], utc=True)[2] == 1
+
+
+def _random_calendar_epochs(g, count):
+    texts = []
+    for _ in range(count):
+        day = int(g.integers(-700000, 2900000))
+        date = str(np.datetime64("1972-01-01") + day)
+        frac = "".join(str(x) for x in g.integers(0, 10, int(g.integers(0, 41))))
+        texts.append(
+            f"{date}T{int(g.integers(0, 24)):02d}:{int(g.integers(0, 60)):02d}:"
+            f"{int(g.integers(0, 60)):02d}" + (f".{frac}" if frac or g.random() < 0.05 else "")
+        )
+    return texts
+
+
+@pytest.mark.parametrize("utc", [True, False])
+def test_arrow_epochs_agree_with_the_exact_scalar_parser(utc):
+    pa = pytest.importorskip("pyarrow")
+    texts = _random_calendar_epochs(np.random.default_rng(12), 4000)
+    texts += ["0001-01-01T00:00:00", "9999-12-31T23:59:59.999999999999999999999", "2016-12-31T23:59:59."]
+    got = E.parse_epochs_arrow(pa.array(texts, pa.string()), utc=utc)
+    assert got is not None
+    sec, atto, exact = got
+    ref = [E.from_epoch(_Epoch.parse(x, utc=utc)) for x in texts]
+    assert_array_equal(sec, [r[0] for r in ref])
+    assert_array_equal(atto, [r[1] for r in ref])
+    assert_array_equal(exact, [i for i, x in enumerate(texts) if len(x) > 38])
+    # a slice of a longer array (an offset into its buffers) reads the same
+    arr = pa.array(["x"] + texts, pa.string()).slice(1)
+    assert_array_equal(E.parse_epochs_arrow(arr, utc=utc)[0], sec)
+
+
+@pytest.mark.parametrize(
+    "other",
+    [
+        "2016-12-31T23:59:60.25",  # a leap second: the vectorized numpy parser takes it
+        "2017-001T00:00:00.5",  # day of year: likewise
+        "2026-01-01T00:00:00Z",
+        "2023-02-29T00:00:00",
+        "2026-01-01T24:00:00",
+        "2026-01-01T00:60:00",
+        "2026-13-01T00:00:00",
+        "2026-01-01 00:00:00",
+        "2026-01-01T00:00:00.5x",
+        "2026-01-01T00:00:00,5",
+        "2026-01-01T00:00:0",
+        "2026-01-01T00:00+01",
+        "2026-01-01T00:00:00.-5",
+        "+026-01-01T00:00:00",
+        "2026-01-01T00:00:00." + "1" * 60,
+    ],
+)
+def test_arrow_epochs_leave_every_other_form_to_the_numpy_parser(other):
+    """None for anything but valid calendar epochs; the numpy parser agrees with the scalar one on it."""
+    pa = pytest.importorskip("pyarrow")
+    assert E.parse_epochs_arrow(pa.array(["2026-01-01T00:00:00", other], pa.string()), utc=True) is None
+    sec, atto, bad, _ = E.epochs_from_text(["2026-01-01T00:00:00", other], utc=True)
+    try:
+        ref = E.from_epoch(_Epoch.parse(other, utc=True))
+    except ValueError:
+        assert bad == 1
+    else:
+        assert bad == -1 and (sec[1], atto[1]) == ref
 
 
 # ---------------------------------------------------------------------------

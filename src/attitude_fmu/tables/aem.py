@@ -25,7 +25,7 @@ from ._text import (
     quote,
     text_lines,
 )
-from .csv import _check_rows, _unit
+from .csv import _ROWS, _all_finite, _check_rows, _unit
 
 _HEADER_KEYS = {"CCSDS_AEM_VERS", "CLASSIFICATION", "CREATION_DATE", "ORIGINATOR", "MESSAGE_ID"}
 _META_KEYS = {
@@ -492,11 +492,16 @@ def _resolve_frame(path, line, value, a, b, key):
 
 
 class _Data:
-    """The data lines of a segment as arrays: epochs (sec, atto), values, and their line numbers."""
+    """The data lines of a segment as arrays: epochs (sec, atto), values, and their line numbers.
+
+    The values are kept as ``q4`` (N, 4), the quaternion as written, and
+    ``rest`` (N, ncol - 4), the rates or derivatives (None without), so that
+    the table's arrays are made from them in place.
+    """
 
     def __init__(self, capacity=0, ncol=0):
         self.parts = []  # (first row, line numbers (n,) or first line int, n)
-        self.sec, self.atto, self.vals = [], [], []
+        self.sec, self.atto, self.q4, self.rest = [], [], [], []
         self.exact = {}  # row -> _Epoch, for epochs with more than 18 decimals
         self.comments = []
         self.n = 0
@@ -504,7 +509,8 @@ class _Data:
         if capacity:
             self.sec = np.empty(capacity, np.int64)
             self.atto = np.empty(capacity, np.int64)
-            self.vals = np.empty((capacity, ncol))
+            self.q4 = np.empty((capacity, 4))
+            self.rest = np.empty((capacity, ncol - 4)) if ncol > 4 else None
 
     def add(self, sec, atto, vals, lines, exact=()):
         self.parts.append((self.n, lines, len(sec)))
@@ -514,17 +520,22 @@ class _Data:
             a, b = self.n, self.n + len(sec)
             if b > self.capacity:  # pragma: no cover - the count is an upper bound
                 raise AssertionError("more data lines than counted")
-            self.sec[a:b], self.atto[a:b], self.vals[a:b] = sec, atto, vals
+            self.sec[a:b], self.atto[a:b], self.q4[a:b] = sec, atto, vals[:, :4]
+            if self.rest is not None:
+                self.rest[a:b] = vals[:, 4:]
         else:
             self.sec.append(sec)
             self.atto.append(atto)
-            self.vals.append(vals)
+            self.q4.append(vals[:, :4])
+            self.rest.append(vals[:, 4:])
         self.n += len(sec)
 
     def finish(self, ncol):
         if self.capacity:
             n = self.n
-            self.sec, self.atto, self.vals = self.sec[:n], self.atto[:n], self.vals[:n]
+            self.sec, self.atto, self.q4 = self.sec[:n], self.atto[:n], self.q4[:n]
+            if self.rest is not None:
+                self.rest = self.rest[:n]
             return
 
         def cat(xs, dt, shape):
@@ -532,7 +543,13 @@ class _Data:
 
         self.sec = cat(self.sec, np.int64, (0,))
         self.atto = cat(self.atto, np.int64, (0,))
-        self.vals = cat(self.vals, np.float64, (0, ncol))
+        self.q4 = cat(self.q4, np.float64, (0, 4))
+        self.rest = cat(self.rest, np.float64, (0, ncol - 4)) if ncol > 4 else None
+
+    def vals(self, rows=slice(None)):
+        """The values of ``rows`` as written, (k, ncol) (a copy)."""
+        q = self.q4[rows]
+        return q if self.rest is None else np.concatenate([q, self.rest[rows]], axis=1)
 
     def __getitem__(self, k):
         """Line number of row ``k``."""
@@ -614,7 +631,7 @@ def _data_section(f, path, seg, start_line, pos, sink=None):
             block, carry = buf[:cut], buf[cut:]
         if block:
             nlines = block.count(b"\n") + (0 if block.endswith(b"\n") else 1)
-            _data_block(path, block, lineno, ncol, utc, data, seg, start_line)
+            _data_block(path, block, lineno, ncol, utc, data, seg, start_line, nlines)
             lineno += nlines
             if sink is not None and data.n:
                 data.finish(ncol)
@@ -672,57 +689,67 @@ _STOP_RE = re.compile(rb"(?m)^[ \t]*DATA_STOP[ \t]*\r?(?:\n|$)")
 
 def _find_stop(buf):
     """(start of the DATA_STOP line, end of it) in ``buf``, or None."""
-    at = buf.find(b"DATA_STOP")
+    # 'D' is in no data line (a number or an epoch): a one-byte search is the fast one
+    at = buf.find(b"D")
     while at >= 0:
-        line = buf.rfind(b"\n", 0, at) + 1
-        m = _STOP_RE.match(buf, line)
-        if m is not None:
-            return m.start(), m.end()
-        at = buf.find(b"DATA_STOP", at + 9)
+        if buf.startswith(b"DATA_STOP", at):
+            line = buf.rfind(b"\n", 0, at) + 1
+            m = _STOP_RE.match(buf, line)
+            if m is not None:
+                return m.start(), m.end()
+        at = buf.find(b"D", at + 1)
     return None
 
 
-def _data_block(path, block, first_line, ncol, utc, data, seg, start_line):
+#: The bytes of regular data lines (any other: a keyword, a COMMENT, a word).
+_DATA_BYTES = b"0123456789+-.:TeE \n"
+
+
+def _data_block(path, block, first_line, ncol, utc, data, seg, start_line, nlines=None):
     """Parse a block of whole data lines into ``data``: vectorized, else line by line."""
     try:
-        sec, atto, vals, exact = _parse_data_fast(block, ncol, utc)
+        sec, atto, vals, exact = _parse_data_fast(block, ncol, utc, nlines)
     except Irregular:
         _parse_data_lines(path, block, first_line, ncol, utc, data, seg, start_line)
         return
     data.add(sec, atto, vals, first_line, exact)
 
 
-def _parse_data_fast(block, ncol, utc):
+def _parse_data_fast(block, ncol, utc, nlines=None):
     """Regular lines ``EPOCH v1 .. vncol`` (spaces between): arrays, or ``Irregular``."""
     if not block.endswith(b"\n"):
         block += b"\n"
     # pyarrow first, on single-space lines: any other line (a COMMENT, a keyword,
-    # a blank line, a tab) fails its float columns or the epoch parse below
+    # a blank line, a tab, two spaces: an empty field) fails its column count,
+    # its float columns (no nulls) or the epoch parse below
     pacsv = pyarrow_csv()
     got = None
-    if pacsv is not None and not (b"  " in block or b"\n " in block or block[:1] == b" "):
-        got = _pyarrow_data(pacsv, block, ncol)
+    if pacsv is not None:
+        got = _pyarrow_data(pacsv, block, ncol, nlines)
     if got is not None:
-        m, length, vals = got
+        col, vals = got
+        epochs = E.parse_epochs_arrow(col, utc=utc)
+        if epochs is not None:
+            sec, atto, long_rows = epochs
+        else:
+            m, length = _arrow_chars(col)
     else:
         if b"\r" in block:
             block = block.replace(b"\r\n", b"\n")
         if b"\t" in block:
             block = block.replace(b"\t", b" ")
-        if (
-            block[:1] == b"\n"
-            or b"\n\n" in block
-            or b"=" in block
-            or b"COMMENT" in block
-            or b"META_" in block
-            or b"DATA_" in block
-        ):
-            raise Irregular
+        if block[:1] == b"\n" or b"\n\n" in block or block.translate(None, _DATA_BYTES):
+            raise Irregular  # a blank line, a keyword, a COMMENT, a word: line by line
         m, length, vals = _numpy_data(block, ncol)
-    sec, atto, bad, long_rows = E.parse_epochs(m, length, utc=utc)
-    if bad >= 0:
-        raise Irregular
-    exact = [(int(r), _Epoch.parse(m[r, : length[r]].tobytes().decode("ascii"), utc=utc)) for r in long_rows]
+        epochs = None
+    if epochs is None:
+        sec, atto, bad, long_rows = E.parse_epochs(m, length, utc=utc)
+        if bad >= 0:
+            raise Irregular
+        texts = [m[r, : length[r]].tobytes() for r in long_rows]
+    else:
+        texts = [col[int(r)].as_py().encode("ascii") for r in long_rows]
+    exact = [(int(r), _Epoch.parse(x.decode("ascii"), utc=utc)) for r, x in zip(long_rows, texts)]
     return sec, atto, vals, exact
 
 
@@ -738,43 +765,49 @@ def _gather(data, starts, length):
 
 
 def _numpy_data(block, ncol):
+    """(epoch chars, lengths, values) of lines ``EPOCH v1 .. vncol`` by numpy, or ``Irregular``.
+
+    Spaces separate the fields (any number; tabs and CR are replaced before).
+    The arrays made are of the size of the block's whitespace and epochs, not
+    of its bytes (besides one copy of the block).
+    """
     a = np.frombuffer(block, np.uint8)
     nl = np.flatnonzero(a == 10)
     n = nl.size
     starts = np.r_[0, nl[:-1] + 1]
-    if int(np.max(nl - starts)) > MAX_LINE:
+    if n == 0 or int(np.max(nl - starts)) > MAX_LINE:
         raise Irregular
-    space = (a == 32) | (a == 10)
-    nonsp = np.flatnonzero(~space)
-    k = np.searchsorted(nonsp, starts)
-    if np.any(k >= nonsp.size):
+    sp = np.flatnonzero((a == 32) | (a == 10))  # the whitespace (about ncol + 1 per line)
+    after = sp + 1
+    after = after[after < a.size]
+    tstart = after[(a[after] != 32) & (a[after] != 10)]  # a token starts after whitespace
+    if a[0] != 32:
+        tstart = np.r_[0, tstart]
+    # the epoch: each line's first token, which must start the line's text
+    k = np.searchsorted(tstart, starts)
+    if np.any(k >= tstart.size):
         raise Irregular
-    s0 = nonsp[k]  # epoch start
+    s0 = tstart[k]
     if np.any(s0 >= nl):
         raise Irregular  # a blank line
-    sp = np.flatnonzero(space)
-    e0 = sp[np.searchsorted(sp, s0)]  # epoch end
+    per_line = np.diff(np.searchsorted(tstart, nl), prepend=0)
+    if np.any(per_line != ncol + 1):
+        raise Irregular
+    e0 = sp[np.searchsorted(sp, s0)]  # the epoch's end
     length = e0 - s0
     m = _gather(a, s0, length)
-    # the values: the line with its epoch blanked
+    # the values: the block with its epochs blanked
     b = a.copy()
-    mark = np.zeros(a.size + 1, np.int64)
-    np.add.at(mark, s0, 1)
-    np.add.at(mark, e0, -1)
-    b[np.cumsum(mark[:-1]) > 0] = 32
-    tok = (b != 32) & (b != 10)
-    tstart = np.flatnonzero(tok & ~np.r_[False, tok[:-1]])
-    per_line = np.diff(np.searchsorted(tstart, nl), prepend=0)
-    if np.any(per_line != ncol):
-        raise Irregular
+    first = np.cumsum(length) - length
+    b[np.repeat(s0 - first, length) + np.arange(int(length.sum()))] = 32
     vals = parse_block(b.tobytes(), ncol, b" ")
     if vals.shape != (n, ncol):
         raise Irregular
     return m, length, vals
 
 
-def _pyarrow_data(pacsv, block, ncol):
-    """(epoch chars, lengths, values) of single-space separated lines by pyarrow, or None."""
+def _pyarrow_data(pacsv, block, ncol, nlines=None):
+    """(epoch column (pyarrow strings), values) of single-space separated lines by pyarrow, or None."""
     import pyarrow as pa
 
     names = [f"c{i}" for i in range(ncol + 1)]
@@ -790,28 +823,25 @@ def _pyarrow_data(pacsv, block, ncol):
     except (pa.ArrowException, ValueError):
         return None
     n = tbl.num_rows
-    if n != block.count(b"\n"):
+    if n != (block.count(b"\n") if nlines is None else nlines):
         return None
     vals = np.empty((n, ncol))
     try:
         for c in range(ncol):
-            vals[:, c] = arrow_float64(tbl.column(c + 1))
+            arrow_float64(tbl.column(c + 1), vals[:, c])
     except Irregular:
         return None
-    chunks = tbl.column(0).chunks
-    ms, ls = [], []
-    for ch in chunks:
-        bufs = ch.buffers()
-        off = np.frombuffer(bufs[1], np.int32, count=len(ch) + 1, offset=4 * ch.offset)
-        data = np.frombuffer(bufs[2], np.uint8) if bufs[2] is not None else np.zeros(1, np.uint8)
-        length = (off[1:] - off[:-1]).astype(np.int64)
-        ms.append(_gather(data, off[:-1].astype(np.int64), length))
-        ls.append(length)
-    if len(ms) == 1:
-        return ms[0], ls[0], vals
-    width = max(x.shape[1] for x in ms)
-    m = np.concatenate([np.pad(x, ((0, 0), (0, width - x.shape[1]))) for x in ms])
-    return m, np.concatenate(ls), vals
+    col = tbl.column(0)
+    return (col.chunks[0] if col.num_chunks == 1 else col.combine_chunks()), vals
+
+
+def _arrow_chars(col):
+    """(char matrix, lengths) of a pyarrow string array, for :func:`E.parse_epochs`."""
+    bufs = col.buffers()
+    off = np.frombuffer(bufs[1], np.int32, count=len(col) + 1, offset=4 * col.offset).astype(np.int64)
+    data = np.frombuffer(bufs[2], np.uint8) if bufs[2] is not None else np.zeros(1, np.uint8)
+    length = off[1:] - off[:-1]
+    return _gather(data, off[:-1], length), length
 
 
 def _parse_data_lines(path, block, first_line, ncol, utc, data, seg, start_line):
@@ -898,13 +928,20 @@ def _segment_table(path, seg, version, head, epoch0, body_frame, strict=True, ct
             lines["STOP_TIME"],
             f"STOP_TIME {quote(meta['STOP_TIME'])} is before START_TIME {quote(meta['START_TIME'])}.",
         )
-    sec, atto, vals = data.sec, data.atto, data.vals
+    sec, atto = data.sec, data.atto
     n = sec.size
-    if not np.all(np.isfinite(vals)):
-        r, c = np.argwhere(~np.isfinite(vals))[0]
-        _fail(
-            path, data[r], f"value {c + 1} ({names.split()[c]}) is {vals[r, c]!r}; expected a finite number."
-        )
+    for i in range(0, n, _ROWS):
+        if not (
+            _all_finite(data.q4[i : i + _ROWS])
+            and (data.rest is None or _all_finite(data.rest[i : i + _ROWS]))
+        ):
+            block = data.vals(slice(i, i + _ROWS))
+            r, c = np.argwhere(~np.isfinite(block))[0]
+            _fail(
+                path,
+                data[i + r],
+                f"value {c + 1} ({names.split()[c]}) is {block[r, c]!r}; expected a finite number.",
+            )
     # strictly increasing epochs
     if ctx is not None and ctx["prev"] is not None:
         ps, pa_ = ctx["prev"]
@@ -1019,17 +1056,17 @@ def _segment_table(path, seg, version, head, epoch0, body_frame, strict=True, ct
     # --- conventions -> ours -------------------------------------------------
     first = meta.get("QUATERNION_TYPE", "LAST").upper() == "FIRST"
     order = [1, 2, 3, 0] if first else [0, 1, 2, 3]
-    q_file = vals[:, order]
+    q_file = data.q4[:, order] if first else data.q4  # made the table's q in place
     a_name, b_name = meta["REF_FRAME_A"].strip(), meta["REF_FRAME_B"].strip()
     direction = meta.get("ATTITUDE_DIR", "A2B").upper()
     src, dst = ("A", "B") if direction == "A2B" else ("B", "A")
     body = _body_frame_of(path, lines, a_name, b_name, body_frame)
     name = {"A": a_name, "B": b_name}
-    norms = np.sqrt(np.einsum("ij,ij->i", q_file, q_file))
+    norms = np.sqrt(np.einsum("ij,ij->i", q_file, q_file)) if at == "QUATERNION/DERIVATIVE" else None
     try:
-        qn = _unit(q_file)  # in place
+        qn = _unit(q_file)  # in place (a block of rows at a time: the bad row's block is untouched)
     except ValueError:
-        _check_rows(path, rows_lines, t, vals[:, order])  # names the line
+        _check_rows(path, rows_lines, t, q_file)  # names the line
         raise
     # q_sd: attitude of dst relative to src, v_src = R(q_sd) v_dst
     if body == dst:
@@ -1039,22 +1076,22 @@ def _segment_table(path, seg, version, head, epoch0, body_frame, strict=True, ct
         q, conj = qn, True
     w = None
     if at == "QUATERNION/DERIVATIVE":
-        qdot = vals[:, 4:8][:, order] / norms[:, None]
+        qdot = data.rest[:, order] / norms[:, None]
         if conj:
             qdot = Q.conjugate(qdot)
         w = Q.rate_from_derivative(q, qdot)
     elif at in ("QUATERNION/ANGVEL", "QUATERNION/RATE"):
         key = "ANGVEL_FRAME" if "ANGVEL_FRAME" in meta else "RATE_FRAME"
         frame = _resolve_frame(path, lines[key], meta[key], a_name, b_name, key)
-        omega = np.radians(vals[:, 4:7])  # of dst relative to src, in `frame` axes, rad/s
+        omega = np.radians(data.rest, out=data.rest)  # of dst relative to src, in `frame` axes, rad/s
         if conj:
-            omega = -omega  # of body (= src) relative to the reference (= dst)
+            np.negative(omega, out=omega)  # of body (= src) relative to the reference (= dst)
         if frame == body:
             w = omega
         else:
             w = Q.rotate(Q.conjugate(q), omega)  # reference axes -> body axes
-    del vals, sec, atto  # the parsed columns: released before the table is returned
-    data.sec = data.atto = data.vals = None
+    del sec, atto  # the parsed columns: released before the table is returned
+    data.sec = data.atto = data.q4 = data.rest = None
     method, degree = _map_method(
         meta.get("INTERPOLATION_METHOD"),
         int(meta["INTERPOLATION_DEGREE"]) if "INTERPOLATION_DEGREE" in meta else None,
@@ -1359,9 +1396,7 @@ class AemWriter:
 
             import pyarrow as pa
 
-            tbl = pa.table(
-                {"e": pa.array(texts).cast(pa.string()), **{f"c{i}": c for i, c in enumerate(cols)}}
-            )
+            tbl = pa.table({"e": _arrow_strings(texts), **{f"c{i}": c for i, c in enumerate(cols)}})
             buf = io.BytesIO()
             pacsv.write_csv(
                 tbl,
@@ -1376,6 +1411,19 @@ class AemWriter:
         return "".join(
             f"{e} {ln.replace(',', ' ')}\n" for e, ln in zip((x.decode() for x in texts.tolist()), lines)
         ).encode("ascii")
+
+
+def _arrow_strings(texts):
+    """A pyarrow string array of a NUL-padded ``S`` array (ASCII), made from its bytes."""
+    import pyarrow as pa
+
+    n = texts.size
+    m = texts.view(np.uint8).reshape(n, texts.dtype.itemsize)
+    keep = m != 0
+    offsets = np.zeros(n + 1, np.int32)
+    np.cumsum(keep.sum(axis=1), out=offsets[1:])
+    data = m[keep]
+    return pa.StringArray.from_buffers(n, pa.py_buffer(offsets), pa.py_buffer(data))
 
 
 def _shortest_digits(t):
