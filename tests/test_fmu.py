@@ -98,6 +98,7 @@ def test_model_description_is_valid_and_complete(fmu):
             "sample.t",
             "method",
             "timing",
+            "base",
             "degree",
             "table",
             "delay",
@@ -117,7 +118,7 @@ def test_model_description_is_valid_and_complete(fmu):
     assert set(expected) == set(svs)
     for name, sv in svs.items():
         assert len(sv.get("description", "")) > 15, name
-    for name in ("method", "timing", "table"):
+    for name in ("method", "timing", "base", "table"):
         assert svs[name].find("String") is not None and svs[name].get("variability") == "fixed"
     assert svs["degree"].find("Integer") is not None
     unit_of = {n: sv[0].get("unit") for n, sv in svs.items()}

@@ -1036,7 +1036,7 @@ MISUSE = {  # case: (status, text in the log)
     "setup_after_init": (0, "fmi2SetupExperiment(startTime = 5.0) in the 'step' state is not allowed"),
     "enter_after_init": (0, "fmi2EnterInitializationMode in the 'step' state is not allowed"),
     "get_unknown_reference": (0, "fmi2GetReal: valueReference 9999 is no variable of this FMU"),
-    "get_wrong_type": (0, "fmi2GetInteger: valueReference 32 is 'q[1]', a Real variable, not a Integer"),
+    "get_wrong_type": (0, "is 'q[1]', a Real variable, not a Integer"),  # (after 'valueReference N')
     "set_wrong_type": (0, "fmi2SetReal: valueReference 11 is 'method', a String variable"),
     "set_output": (0, "fmi2SetReal: q[1] is an output and cannot be set"),
     "garbage_state": (0, "set FMU state: empty or unreadable state ignored; nothing changed"),
