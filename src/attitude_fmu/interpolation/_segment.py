@@ -16,7 +16,7 @@ from ._fits import two_sided_interval
 from ._form import FormSegment
 from ._intervals import FORM_INTERVALS
 from ._registry import METHODS, _check_base, check_turn, window
-from ._squad import SquadSegment, sample_rate, squad_points
+from ._squad import build_segment as squad_segment
 from ._two_sided import TwoSidedSegment, form_constants
 
 
@@ -85,15 +85,7 @@ def build_segment(method, t, q, w, i, *, degree=None, **options):
     if w is not None:
         wa, wb = w[i], w[i + 1]
     if method == "squad":
-        Oa = sample_rate(phis[j - 1] if j > 0 else None, t[i] - t[i - 1] if j > 0 else None, phi, T)
-        Ob = sample_rate(
-            phi,
-            T,
-            phis[j + 1] if j + 1 < len(phis) else None,
-            t[i + 2] - t[i + 1] if j + 1 < len(phis) else None,
-        )
-        a, psi = squad_points(qa, qb, phi, T, Oa, Ob, FloatOps)
-        seg = SquadSegment(t0, T, qa, phi, a, psi)
+        seg = squad_segment(t, qs, phis, w, i, j, options)
     elif method == "hermite" and _check_base(options.get("base"), options.get("mean_rate")) == "two_sided":
         A, x, y, p, _ = two_sided_interval(qa, qb, phi, T, wa, wb, FloatOps)
         seg = TwoSidedSegment(

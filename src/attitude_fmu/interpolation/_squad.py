@@ -29,11 +29,12 @@ def sample_rate(phi_a, T_a, phi_b, T_b):
     the one interval there.
     """
     if phi_a is None:
-        return tuple(x / T_b for x in phi_b)
+        return phi_b[0] / T_b, phi_b[1] / T_b, phi_b[2] / T_b
     if phi_b is None:
-        return tuple(x / T_a for x in phi_a)
+        return phi_a[0] / T_a, phi_a[1] / T_a, phi_a[2] / T_a
     Tab = T_a + T_b
-    return tuple((T_b * (x / T_a) + T_a * (y / T_b)) / Tab for x, y in zip(phi_a, phi_b))
+    fa, fb = T_b / (T_a * Tab), T_a / (T_b * Tab)
+    return fa * phi_a[0] + fb * phi_b[0], fa * phi_a[1] + fb * phi_b[1], fa * phi_a[2] + fb * phi_b[2]
 
 
 def squad_points(qa, qb, phi, T, Oa, Ob, ops):
@@ -43,54 +44,98 @@ def squad_points(qa, qb, phi, T, Oa, Ob, ops):
     ``log(q_b* b) = phi / 4 - T Omega_b / 4``; ``psi`` is the rotation a -> b
     on the branch nearest ``phi``.
     """
-    a = S.qmul(qa, ops.qexp(tuple(0.25 * (T * o - x) for o, x in zip(Oa, phi))))
-    b = S.qmul(qb, ops.qexp(tuple(0.25 * (x - T * o) for o, x in zip(Ob, phi))))
+    h = 0.25 * T
+    a = S.qmul(qa, ops.qexp((h * Oa[0] - 0.25 * phi[0], h * Oa[1] - 0.25 * phi[1], h * Oa[2] - 0.25 * phi[2])))
+    b = S.qmul(qb, ops.qexp((0.25 * phi[0] - h * Ob[0], 0.25 * phi[1] - h * Ob[1], 0.25 * phi[2] - h * Ob[2])))
     psi, _ = nearest_branch(S.qmul(S.qconj(a), b), phi, 1.0, ops)
     return a, psi
 
 
-def squad_eval(A, phi, a, psi, u, T, ops):
-    """squad attitude and body rate (the exact derivative) at ``u``: 4 and 3 components."""
-    S1 = S.qmul(A, ops.qexp((0.5 * u * phi[0], 0.5 * u * phi[1], 0.5 * u * phi[2])))
-    S2 = S.qmul(a, ops.qexp((0.5 * u * psi[0], 0.5 * u * psi[1], 0.5 * u * psi[2])))
-    D = S.qmul(S.qconj(S1), S2)
-    m1 = S.qmul((0.5 * phi[0], 0.5 * phi[1], 0.5 * phi[2], 0.0), D)
-    m2 = S.qmul(D, (0.5 * psi[0], 0.5 * psi[1], 0.5 * psi[2], 0.0))
-    Dd = (m2[0] - m1[0], m2[1] - m1[1], m2[2] - m1[2], m2[3] - m1[3])
-    vx, vy, vz, c = D
-    s = ops.sqrt(vx * vx + vy * vy + vz * vz)
+def _axis(v, ops):
+    """Half the angle and the unit axis of the rotation vector ``v`` (the x axis at 0)."""
+    n = ops.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    ok = n > 0.0
+    nd = ops.select(ok, n, 1.0)
+    return 0.5 * n, (ops.select(ok, v[0] / nd, 1.0), v[1] / nd, v[2] / nd)
+
+
+def squad_record(A, phi, a, psi, ops):
+    """What :func:`squad_eval` reads of an interval, computed once per interval.
+
+    With ``exp(u phi/2) = (e1 sin(u th1), cos(u th1))`` (likewise ``psi``):
+    ``S1 = c1 A + s1 A e1``, and ``D = S1* S2`` is the sum of the four
+    products ``P_jk`` of ``A*, (A e1)*`` by ``a, a e2`` weighted by
+    ``c1 c2, c1 s2, s1 c2, s1 s2``. Returns ``(th1, th2, A, Ae1, P, phi)``
+    with ``P`` the 16 components of ``P00, P01, P10, P11``.
+    """
+    th1, e1 = _axis(phi, ops)
+    th2, e2 = _axis(psi, ops)
+    Ae1 = S.qmul(A, (e1[0], e1[1], e1[2], 0.0))
+    ae2 = S.qmul(a, (e2[0], e2[1], e2[2], 0.0))
+    Ac, Ae1c = S.qconj(A), S.qconj(Ae1)
+    P = S.qmul(Ac, a) + S.qmul(Ac, ae2) + S.qmul(Ae1c, a) + S.qmul(Ae1c, ae2)
+    return th1, th2, A, Ae1, P, phi
+
+
+def squad_eval(th1, th2, A, Ae1, P, phi, u, T, ops):
+    """squad attitude and body rate (the exact derivative) at ``u``: 4 and 3 components.
+
+    The interval as :func:`squad_record` gives it; ``q = S1 exp(h L)``,
+    ``L = log(D)``, ``h = 2u(1-u)``, and the rate ``(R(E*) phi + 2 vec(E* E')) / T``
+    with ``E = exp(h L)``.
+    """
+    a1, a2 = u * th1, u * th2
+    c1, s1, c2, s2 = ops.cos(a1), ops.sin(a1), ops.cos(a2), ops.sin(a2)
+    k00, k01, k10, k11 = c1 * c2, c1 * s2, s1 * c2, s1 * s2
+    # dk/du (c' = -th s, s' = th c)
+    d00 = -(th1 * k10 + th2 * k01)
+    d01 = th2 * k00 - th1 * k11
+    d10 = th1 * k00 - th2 * k11
+    d11 = th1 * k01 + th2 * k10
+    vx = k00 * P[0] + k01 * P[4] + k10 * P[8] + k11 * P[12]
+    vy = k00 * P[1] + k01 * P[5] + k10 * P[9] + k11 * P[13]
+    vz = k00 * P[2] + k01 * P[6] + k10 * P[10] + k11 * P[14]
+    c = k00 * P[3] + k01 * P[7] + k10 * P[11] + k11 * P[15]
+    Dx = d00 * P[0] + d01 * P[4] + d10 * P[8] + d11 * P[12]
+    Dy = d00 * P[1] + d01 * P[5] + d10 * P[9] + d11 * P[13]
+    Dz = d00 * P[2] + d01 * P[6] + d10 * P[10] + d11 * P[14]
+    Dw = d00 * P[3] + d01 * P[7] + d10 * P[11] + d11 * P[15]
+    # L = log(D) = g vec(D) and its derivative g Dd + vec(D) k1
+    s_2 = vx * vx + vy * vy + vz * vz
+    s = ops.sqrt(s_2)
     b = ops.atan2(s, c)
     small = s < 1e-3
     ss = ops.select(small, 1.0, s)
-    g = ops.select(small, 1.0 + s * s / 6.0 + 3.0 * s**4 / 40.0, b / ss)
-    H = ops.select(small, -2.0 / 3.0 - s * s / 5.0, (c * s - b) / (ss * ss * ss))
-    k1 = (vx * Dd[0] + vy * Dd[1] + vz * Dd[2]) * H - Dd[3]
-    L = (g * vx, g * vy, g * vz)
+    g = ops.select(small, 1.0 + s_2 / 6.0 + 0.075 * (s_2 * s_2), b / ss)
+    H = ops.select(small, -2.0 / 3.0 - s_2 / 5.0, (c * s - b) / (ss * ss * ss))
+    k1 = (vx * Dx + vy * Dy + vz * Dz) * H - Dw
     h = 2.0 * u * (1.0 - u)
     hd = 2.0 - 4.0 * u
-    x = (h * L[0], h * L[1], h * L[2])
-    xd = tuple(hd * L[k] + h * (g * Dd[k] + D[k] * k1) for k in range(3))
-    an = ops.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
-    a2 = an * an
+    hg, hdg = h * g, hd * g
+    x0, x1, x2 = hg * vx, hg * vy, hg * vz
+    hk = h * k1
+    y0 = hdg * vx + hg * Dx + hk * vx
+    y1 = hdg * vy + hg * Dy + hk * vy
+    y2 = hdg * vz + hg * Dz + hk * vz
+    # E = exp(x) and its derivative
+    an2 = x0 * x0 + x1 * x1 + x2 * x2
+    an = ops.sqrt(an2)
     tiny = an < 1e-4
-    sinc = ops.select(tiny, 1.0 - a2 / 6.0 + a2 * a2 / 120.0, ops.sin(an) / ops.select(tiny, 1.0, an))
+    sinc = ops.select(tiny, 1.0 - an2 / 6.0 + an2 * an2 / 120.0, ops.sin(an) / ops.select(tiny, 1.0, an))
     small = an < 1e-3
     sa = ops.select(small, 1.0, an)
     ca = ops.cos(an)
-    K = ops.select(small, -1.0 / 3.0 + a2 / 30.0, (ca - sinc) / (sa * sa))
-    xk = (x[0] * xd[0] + x[1] * xd[1] + x[2] * xd[2]) * K
-    E = (x[0] * sinc, x[1] * sinc, x[2] * sinc, ca)
-    Ed = (
-        xd[0] * sinc + x[0] * xk,
-        xd[1] * sinc + x[1] * xk,
-        xd[2] * sinc + x[2] * xk,
-        -sinc * (x[0] * xd[0] + x[1] * xd[1] + x[2] * xd[2]),
-    )
+    xy = x0 * y0 + x1 * y1 + x2 * y2
+    xk = xy * ops.select(small, -1.0 / 3.0 + an2 / 30.0, (ca - sinc) / (sa * sa))
+    E = (x0 * sinc, x1 * sinc, x2 * sinc, ca)
+    Ed = (y0 * sinc + x0 * xk, y1 * sinc + x1 * xk, y2 * sinc + x2 * xk, -sinc * xy)
+    S1 = (c1 * A[0] + s1 * Ae1[0], c1 * A[1] + s1 * Ae1[1], c1 * A[2] + s1 * Ae1[2], c1 * A[3] + s1 * Ae1[3])
     q = S.qmul(S1, E)
-    Ec = S.qconj(E)
-    r1 = S.qmul(Ec, S.qmul((phi[0], phi[1], phi[2], 0.0), E))
+    Ec = (-E[0], -E[1], -E[2], ca)
+    r1 = S.rotate(Ec, phi)
     r2 = S.qmul(Ec, Ed)
-    return q, ((r1[0] + 2.0 * r2[0]) / T, (r1[1] + 2.0 * r2[1]) / T, (r1[2] + 2.0 * r2[2]) / T)
+    iT = 1.0 / T
+    return q, ((r1[0] + 2.0 * r2[0]) * iT, (r1[1] + 2.0 * r2[1]) * iT, (r1[2] + 2.0 * r2[2]) * iT)
 
 
 class _Squad:
@@ -105,55 +150,71 @@ class _Squad:
         Om[:, -1] = sample_rate(phi[-1], T[-1], None, None)
         if N > 2:
             Om[:, 1:-1] = sample_rate(tuple(phi[:-1].T), T[:-1], tuple(phi[1:].T), T[1:])
-        a, psi = squad_points(
-            tuple(Qc[:-1].T), tuple(Qc[1:].T), ph, T, tuple(Om[:, :-1]), tuple(Om[:, 1:]), ArrayOps
-        )
-        # one table (16, K): t0, T, A, phi, a, psi; a block gathers it with one take
-        self._G = np.ascontiguousarray(
-            np.concatenate(
-                [
-                    t[None, :-1],
-                    T[None],
-                    Qc[:-1].T,
-                    phi.T,
-                    np.array(np.broadcast_arrays(*a)),
-                    np.array(np.broadcast_arrays(*psi)),
-                ],
-                axis=0,
-            )
-        )
+        A = tuple(Qc[:-1].T)
+        a, psi = squad_points(A, tuple(Qc[1:].T), ph, T, tuple(Om[:, :-1]), tuple(Om[:, 1:]), ArrayOps)
+        th1, th2, A, Ae1, P, ph = squad_record(A, ph, a, psi, ArrayOps)
+        # one table (31, K): t0, T, th1, th2, A, A e1, P, phi; a block gathers it with one take
+        rows = (t[:-1], T, th1, th2, *A, *Ae1, *P, *ph)
+        self._G = np.empty((len(rows), N - 1))
+        for k, r in enumerate(rows):
+            self._G[k] = r
 
     @staticmethod
     def _split(G):
-        return G[0], G[1], G[2:6], G[6:9], G[9:13], G[13:16]
+        return G[0], G[1], (G[2], G[3], G[4:8], G[8:12], G[12:28], G[28:31])
 
     def evaluate(self, idx, tq, q_out, w_out):
-        t0, T, A, phi, a, psi = self._split(np.take(self._G, idx, axis=1))
-        u = (tq - t0) / T
-        q, w = squad_eval(A, phi, a, psi, u, T, ArrayOps)
+        t0, T, rec = self._split(np.take(self._G, idx, axis=1))
+        q, w = squad_eval(*rec, (tq - t0) / T, T, ArrayOps)
         for k in range(4):
             q_out[k] = q[k]
         for k in range(3):
             w_out[k] = w[k]
 
     def segment(self, i):
-        t0, T, A, phi, a, psi = self._split(self._G[:, i].tolist())
-        return SquadSegment(t0, T, tuple(A), tuple(phi), tuple(a), tuple(psi))
+        t0, T, (th1, th2, A, Ae1, P, phi) = self._split(self._G[:, i].tolist())
+        return SquadSegment(t0, T, (th1, th2, tuple(A), tuple(Ae1), tuple(P), tuple(phi)))
+
+
+def build_batch(itp, Qc, phi, options):
+    """The batch form of squad (the registry's ``batch`` builder)."""
+    return _Squad(itp.t, Qc, phi)
+
+
+def build_segment(t, qs, phis, w, i, j, options):
+    """Interval ``i`` on floats from the window's chain (the registry's ``segment`` builder).
+
+    ``qs``, ``phis``: the sign-chained samples and rotations of the window,
+    interval ``i`` at ``j``; the rates at its ends from the intervals on both
+    sides where there are.
+    """
+    phi = phis[j]
+    t0 = t[i]
+    T = t[i + 1] - t0
+    Oa = sample_rate(phis[j - 1], t0 - t[i - 1], phi, T) if j > 0 else sample_rate(None, None, phi, T)
+    if j + 1 < len(phis):
+        Ob = sample_rate(phi, T, phis[j + 1], t[i + 2] - t[i + 1])
+    else:
+        Ob = sample_rate(phi, T, None, None)
+    A = qs[j]
+    a, psi = squad_points(A, qs[j + 1], phi, T, Oa, Ob, FloatOps)
+    return SquadSegment(t0, T, squad_record(A, phi, a, psi, FloatOps))
 
 
 class SquadSegment:
     """squad on one interval on Python floats: ``seg(t) -> (q, w)`` tuples (:func:`squad_eval`)."""
 
-    __slots__ = ("A", "T", "a", "ambiguous", "phi", "psi", "t0")
+    __slots__ = ("T", "ambiguous", "rec", "t0")
 
-    def __init__(self, t0, T, A, phi, a, psi):
-        self.t0, self.T, self.A, self.phi, self.a, self.psi = t0, T, A, phi, a, psi
+    def __init__(self, t0, T, rec):
+        self.t0, self.T, self.rec = t0, T, rec
         self.ambiguous = False
 
     def __call__(self, t):
         T = self.T
-        return squad_eval(self.A, self.phi, self.a, self.psi, (float(t) - self.t0) / T, T, FloatOps)
+        return squad_eval(*self.rec, (float(t) - self.t0) / T, T, FloatOps)
 
     def coefficients(self):
         """Every float the segment evaluates (for a finiteness check)."""
-        return [self.t0, self.T, *self.A, *self.phi, *self.a, *self.psi]
+        th1, th2, A, Ae1, P, phi = self.rec
+        return [self.t0, self.T, th1, th2, *A, *Ae1, *P, *phi]
