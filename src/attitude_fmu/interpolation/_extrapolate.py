@@ -182,6 +182,11 @@ class _Propagation:
         return DynamicsSegment(*self._args[i], direction)
 
 
+def build_batch(method, itp, Qc, phi, options):
+    """Method ``propagate`` over every interval (the registry's ``batch`` builder)."""
+    return _Propagation(itp, Qc)
+
+
 def _dynamics_segment(itp, t0, q0, w0, direction):
     J, Jinv = scalar_inertia(itp.inertia)
     tau = (0.0, 0.0, 0.0) if itp.torque is None else tuple(float(x) for x in itp.torque)

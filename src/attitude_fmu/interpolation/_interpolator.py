@@ -6,21 +6,9 @@ import numpy as np
 
 from .. import quaternion as Q
 from .._checks import as_flag, as_query, as_scalar, as_times, as_vectors
-from .._ops import ArrayOps
 from ._branches import _branches
-from ._extrapolate import (
-    CoastSegment,
-    _check_coast,
-    _coast,
-    _dynamics_segment,
-    _dynamics_states,
-    _Propagation,
-)
-from ._fits import build_polynomial
-from ._form import _Form
-from ._intervals import FORM_INTERVALS
-from ._registry import _check_base, _check_intervals, _check_method, _check_turns, needs_rates
-from ._squad import _Squad
+from ._extrapolate import CoastSegment, _check_coast, _coast, _dynamics_segment, _dynamics_states
+from ._registry import _check_base, _check_intervals, _check_method, _check_turns, builder, needs_rates
 
 #: Queries are evaluated in blocks of this many (fits the caches).
 _BLOCK = 8192
@@ -203,23 +191,10 @@ class Interpolator:
         Qc, phi, self.ambiguous = _branches(q, w, t)
         self.q = Qc
         self._phi = phi
-        T = np.diff(t)
-        qa, qb, ph = tuple(Qc[:-1].T), tuple(Qc[1:].T), tuple(phi.T)
-        two_sided = method == "hermite" and self.base == "two_sided"
-        if method in FORM_INTERVALS and not two_sided:  # the two-sample methods of the form
-            wa = wb = None
-            if w is not None:
-                wa, wb = tuple(w[:-1].T), tuple(w[1:].T)
-            opts = {"timing": timing, "base": self.base, "normalize": self.normalize}
-            A, ph, p, tim, norm = FORM_INTERVALS[method](qa, qb, ph, T, wa, wb, opts, ArrayOps)
-            self._form = _Form(t[:-1], T, A, ph, p, norm, tim)
-        elif method in ("hermite", "polynomial"):  # polynomial, and hermite's two-sided base
-            self._form = build_polynomial(t, Qc, w, phi, method, degree, window, self.base, self.normalize)
-            Qc = self.q = getattr(self._form, "chain", Qc)  # the signs the two-sided bases reach
-        elif method == "squad":
-            self._form = _Squad(t, Qc, phi)
-        else:  # propagate
-            self._form = _Propagation(self, Qc)
+        # the method's batch builder, as its registry entry names it
+        options = {"timing": timing, "degree": degree, "window": window}
+        self._form = builder(method, "batch")(method, self, Qc, phi, options)
+        Qc = self.q = getattr(self._form, "chain", Qc)  # the signs the two-sided bases reach
 
         # extrapolation from both ends
         # from the curve's ends (the samples, except for least squares), at the

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import math
 from typing import NamedTuple
 
@@ -73,6 +74,24 @@ class MethodSpec(NamedTuple):
         The per-step path builds its intervals on floats from the window's
         samples (else it builds an Interpolator on the window per sample).
     description : str
+    batch : str
+        ``"module:function"`` (in this package) building the method over every
+        interval, on arrays: ``f(method, itp, Qc, phi, options) -> form`` with
+        ``form.evaluate(idx, tq, q_out, w_out)`` and ``form.segment(i)`` (and
+        ``form.chain`` where it re-chains the sample signs); ``options`` holds
+        ``timing``, ``degree`` and ``window``. The :class:`Interpolator`
+        calls it.
+    segment : str or None
+        ``"module:function"`` building one interval on Python floats from the
+        window's sign chain: ``f(method, t, qs, phis, w, i, j, options) -> seg``
+        (``qs``, ``phis`` the window's chained samples and rotations, interval
+        ``i`` at ``j``); :func:`._segment.build_segment` (the FMU's path) calls
+        it. None: no float builder.
+    interval : str or None
+        For a method of the form on two samples: ``"module:function"`` of its
+        interval builder ``(qa, qb, phi, T, wa, wb, opts, ops) -> (A, phi, p,
+        timing, normalize)``, which ``._intervals.form_batch`` and
+        ``._intervals.form_segment`` run.
     """
 
     needs_rates: bool
@@ -85,6 +104,9 @@ class MethodSpec(NamedTuple):
     stream_degree: int | None
     build_on_floats: bool
     description: str
+    batch: str = ""
+    segment: str | None = None
+    interval: str | None = None
 
 
 #: Why the FMU's polynomial defaults to degree 3 where the library's is 7: the
@@ -106,6 +128,9 @@ METHODS = {
         None,
         True,
         "element-wise linear in the components, normalized (C0, order 2)",
+        "._intervals:form_batch",
+        "._intervals:form_segment",
+        "._intervals:linear",
     ),
     "slerp": MethodSpec(
         False,
@@ -118,9 +143,24 @@ METHODS = {
         None,
         True,
         "rotation about the eigen-axis with a time function f (C0; smoothed with timing='rates')",
+        "._intervals:form_batch",
+        "._intervals:form_segment",
+        "._intervals:slerp",
     ),
     "hermite": MethodSpec(
-        True, True, 0, 0, 1, 4, 3, None, True, "cubic per component from q and q' at both ends (C1, order 4)"
+        True,
+        True,
+        0,
+        0,
+        1,
+        4,
+        3,
+        None,
+        True,
+        "cubic per component from q and q' at both ends (C1, order 4)",
+        "._intervals:hermite_batch",
+        "._intervals:hermite_segment",
+        "._intervals:hermite",
     ),
     "polynomial": MethodSpec(
         False,
@@ -133,9 +173,22 @@ METHODS = {
         3,
         False,
         "Hermite (with w) or Lagrange (without) over a sliding window, or least squares",
+        "._intervals:polynomial_batch",
+        "._intervals:polynomial_segment",
     ),
     "squad": MethodSpec(
-        False, False, 1, 1, 1, 2, None, None, True, "Shoemake's spherical quadrangle, from positions (C1)"
+        False,
+        False,
+        1,
+        1,
+        1,
+        2,
+        None,
+        None,
+        True,
+        "Shoemake's spherical quadrangle, from positions (C1)",
+        "._squad:build_batch",
+        "._squad:build_segment",
     ),
     "propagate": MethodSpec(
         True,
@@ -148,8 +201,29 @@ METHODS = {
         None,
         False,
         "rigid-body dynamics integrated from each sample (needs inertia)",
+        "._extrapolate:build_batch",
     ),
 }
+
+
+_BUILDERS = {}
+
+
+def builder(method, kind):
+    """The function a method's entry names for ``kind`` (``"batch"``, ``"segment"``, ``"interval"``).
+
+    Imported on first use (the registry itself imports no method module);
+    None where the entry names none.
+    """
+    key = (method, kind)
+    f = _BUILDERS.get(key)
+    if f is None:
+        path = getattr(METHODS[method], kind)
+        if not path:
+            return None
+        module, _, name = path.partition(":")
+        f = _BUILDERS[key] = getattr(importlib.import_module(module, __package__), name)
+    return f
 
 
 def window(method, degree=None, rates=True):

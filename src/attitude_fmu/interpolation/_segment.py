@@ -12,12 +12,7 @@ from __future__ import annotations
 
 from .._ops import FloatOps
 from ._branches import branch
-from ._fits import two_sided_interval
-from ._form import FormSegment
-from ._intervals import FORM_INTERVALS
-from ._registry import METHODS, _check_base, check_turn, window
-from ._squad import build_segment as squad_segment
-from ._two_sided import TwoSidedSegment, form_constants
+from ._registry import METHODS, builder, check_turn, window
 
 
 def build_segment(method, t, q, w, i, *, degree=None, **options):
@@ -51,20 +46,18 @@ def build_segment(method, t, q, w, i, *, degree=None, **options):
         ``seg(t) -> (q, w)`` tuples of floats, ``seg.ambiguous`` the pi/T
         rule of the interval. Its sign follows the first sample of the window.
     """
-    if method == "polynomial":
-        if w is None or (degree if degree is not None else 3) != 3:
-            raise ValueError(
-                "build_segment builds polynomial of degree 3 with rates only (the hermite cubic)."
-            )
-        method = "hermite"
-    if METHODS[method].build_on_floats is False:
+    make = builder(method, "segment")
+    if make is None:
         raise ValueError(
             f"method {method!r} has no float interval builder; use Interpolator(...).segment(i)."
         )
+    if degree is None:
+        degree = METHODS[method].stream_degree
     before, after = window(method, degree, w is not None)
     lo, hi = max(0, i - before), min(len(t) - 1, i + 1 + after)
     # the sign chain and rotations of the window's intervals
-    qs = [tuple(q[lo])]
+    qa = tuple(q[lo])
+    qs = [qa]
     phis = []
     amb = False
     for k in range(lo, hi):
@@ -72,27 +65,14 @@ def build_segment(method, t, q, w, i, *, degree=None, **options):
         if w is not None:
             wa, wb = w[k], w[k + 1]
             check_turn(wa, wb, t[k], t[k + 1], k)
-        phi, flip, ambiguous = branch(qs[-1], q[k + 1], t[k + 1] - t[k], wa, wb, FloatOps)
         qb = q[k + 1]
-        qs.append((-qb[0], -qb[1], -qb[2], -qb[3]) if flip else tuple(qb))
+        phi, flip, ambiguous = branch(qa, qb, t[k + 1] - t[k], wa, wb, FloatOps)
+        qa = (-qb[0], -qb[1], -qb[2], -qb[3]) if flip else tuple(qb)
+        qs.append(qa)
         phis.append(phi)
         if k == i:
             amb = ambiguous
-    j = i - lo
-    qa, qb, phi = qs[j], qs[j + 1], phis[j]
-    t0, T = t[i], t[i + 1] - t[i]
-    wa = wb = None
-    if w is not None:
-        wa, wb = w[i], w[i + 1]
-    if method == "squad":
-        seg = squad_segment(t, qs, phis, w, i, j, options)
-    elif method == "hermite" and _check_base(options.get("base"), options.get("mean_rate")) == "two_sided":
-        A, x, y, p, _ = two_sided_interval(qa, qb, phi, T, wa, wb, FloatOps)
-        seg = TwoSidedSegment(
-            t0, T, tuple(p[::-1]), form_constants(A, x, y, FloatOps), bool(options.get("normalize", True))
-        )
-    else:
-        A, ph, p, tim, norm = FORM_INTERVALS[method](qa, qb, phi, T, wa, wb, options, FloatOps)
-        seg = FormSegment.build(t0, T, A, ph, p, tim, norm)
+    options["degree"] = degree
+    seg = make(method, t, qs, phis, w, i, i - lo, options)
     seg.ambiguous = bool(amb)
     return seg

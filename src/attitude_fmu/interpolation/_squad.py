@@ -176,12 +176,12 @@ class _Squad:
         return SquadSegment(t0, T, (th1, th2, tuple(A), tuple(Ae1), tuple(P), tuple(phi)))
 
 
-def build_batch(itp, Qc, phi, options):
+def build_batch(method, itp, Qc, phi, options):
     """The batch form of squad (the registry's ``batch`` builder)."""
     return _Squad(itp.t, Qc, phi)
 
 
-def build_segment(t, qs, phis, w, i, j, options):
+def build_segment(method, t, qs, phis, w, i, j, options):
     """Interval ``i`` on floats from the window's chain (the registry's ``segment`` builder).
 
     ``qs``, ``phis``: the sign-chained samples and rotations of the window,
