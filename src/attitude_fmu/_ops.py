@@ -106,6 +106,10 @@ class FloatOps:
             aw = aw * u + cw
         return (ax, ay, az, aw), (dx, dy, dz, dw)
 
+    @staticmethod
+    def floor(x):
+        return math.floor(x)
+
 
 class ArrayOps:
     """Primitives on numpy arrays (the batch path); Horner sums run in place."""
@@ -163,3 +167,5 @@ class ArrayOps:
             acc *= u
             acc += C[k]
         return acc, d
+
+    floor = staticmethod(np.floor)

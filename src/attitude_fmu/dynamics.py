@@ -250,9 +250,12 @@ def _step_rk4(t, q, w, h, tau, J, Jinv):
     return qn, wn
 
 
-def _step_rkmk4(t, q, w, h, tau, J, Jinv, _raw=False):
+def _step_rkmk4(t, q, w, h, tau, J, Jinv, _raw=False, exp=qexp):
     # RK4 on (phi, w) with phi(0) = 0, q = q_n (x) exp(phi / 2). Stage
-    # attitudes are only needed by a torque that depends on them.
+    # attitudes are only needed by a torque that depends on them. With a
+    # constant torque, ``_raw=True`` and an array exponential ``exp``
+    # (``_ops.ArrayOps.qexp``) the components may be arrays (the
+    # interpolation's vectorized propagation).
     f = callable(tau)
     h2 = 0.5 * h
     k1p = (h * w[0], h * w[1], h * w[2])
@@ -273,7 +276,7 @@ def _step_rkmk4(t, q, w, h, tau, J, Jinv, _raw=False):
     k4p = (h * d[0], h * d[1], h * d[2])
     k4w = _wdot(w4, tau(t + h, _expmap(q, p4), w4) if f else tau, J, Jinv)
     phi = tuple((k1p[i] + 2.0 * (k2p[i] + k3p[i]) + k4p[i]) / 6.0 for i in range(3))
-    qn = _expmap(q, phi)
+    qn = qmul(q, exp((0.5 * phi[0], 0.5 * phi[1], 0.5 * phi[2])))  # _expmap(q, phi)
     if not _raw:  # a product of unit quaternions: this only removes rounding
         qn = _renormalized(qn)
     wn = tuple(w[i] + h * (k1w[i] + 2.0 * (k2w[i] + k3w[i]) + k4w[i]) / 6.0 for i in range(3))

@@ -8,7 +8,7 @@ import numpy as np
 
 from .. import _scalar as S
 from .._ops import ArrayOps, FloatOps
-from ..dynamics import MAX_STEPS, DivergenceError, fixed_steps, scalar_inertia
+from ..dynamics import MAX_STEPS, DivergenceError, _step_rkmk4, fixed_steps, scalar_inertia
 from ._registry import MAX_ANGLE_PER_STEP
 
 #: Default integration step (s) of the rigid-body propagation everywhere: method
@@ -19,6 +19,32 @@ PROPAGATION_STEP = 1e-3
 #: Times within this relative rounding (of |t|) of a grid point are taken at
 #: the grid point: the time itself is not known better.
 _ON_GRID = 8.0 * 2.220446049250313e-16
+
+
+def grid_point(t, t0, hs, ops):
+    """Where a propagation from ``t0`` on the grid ``t0 + k hs`` stands at ``t``.
+
+    Returns ``(x, k, rest, near)``: ``x = (t - t0) / hs`` steps, the grid
+    index ``k`` at or before ``t`` (0 at or before ``t0``; a time within
+    rounding ``near`` of a grid point is that grid point: a caller stepping
+    by the grid's step lands there, and then pays one step, not two), and the
+    partial step ``rest = (t - t0) - k hs`` taken from it when
+    ``rest * sign(hs) > near``.
+    """
+    x = (t - t0) / hs
+    h = ops.fabs(hs)
+    near = _ON_GRID * ops.maximum(ops.maximum(ops.fabs(t), ops.fabs(t0)), h)
+    n = ops.round(x)
+    k = ops.select(x > 0.0, ops.select(ops.fabs(x - n) * h <= near, n, ops.floor(x)), 0.0)
+    return x, k, (t - t0) - k * hs, near
+
+
+def _check_steps(x, t, h, t0):
+    if not x <= MAX_STEPS:
+        raise ValueError(
+            f"`t_query` {t!r} is {x:.3g} steps of `step` = {h!r} s from the "
+            f"sample at {t0!r}, more than {MAX_STEPS:.0e}; use a larger `step`."
+        )
 
 
 def coast(q, w, dt, ops):
@@ -113,17 +139,9 @@ class DynamicsSegment:
         if self.coasting:
             return coast(self.q0, self.w0, t - self.t0, FloatOps), self.w0
         hs = self.h * self.direction
-        x = (t - self.t0) / hs
-        if not x <= MAX_STEPS:
-            raise ValueError(
-                f"`t_query` {t!r} is {x:.3g} steps of `step` = {self.h!r} s from the "
-                f"sample at {self.t0!r}, more than {MAX_STEPS:.0e}; use a larger `step`."
-            )
-        # a time within rounding of a grid point is that grid point (a caller stepping
-        # by the grid's step lands there, and then pays one step, not two)
-        near = _ON_GRID * max(abs(t), abs(self.t0), self.h)
-        n = round(x)
-        k = int(n if abs(x - n) * self.h <= near else math.floor(x)) if x > 0.0 else 0
+        _check_steps((t - self.t0) / hs, t, self.h, self.t0)
+        _, k, rest, near = grid_point(t, self.t0, hs, FloatOps)
+        k = int(k)
         if k < self._k:
             self._k, self._q, self._w = 0, self.q0, self.w0
         q, w = self._q, self._w
@@ -133,7 +151,6 @@ class DynamicsSegment:
                 q, w = fixed_steps("rkmk4", self.t0 + self._k * hs, q, w, hs, k - self._k, tau, J, Jinv)
                 self._k = k
             self._q, self._w = q, w
-            rest = (t - self.t0) - k * hs
             if rest * self.direction > near:
                 q, w = fixed_steps("rkmk4", t - rest, q, w, rest, 1, tau, J, Jinv)
         except DivergenceError as exc:
@@ -160,26 +177,99 @@ def _dynamics_states(seg, tq):
 
 
 class _Propagation:
-    """Method ``propagate``: interval i integrates the dynamics from sample i (C0 at best)."""
+    """Method ``propagate``: interval i integrates the dynamics from sample i (C0 at best).
+
+    :meth:`evaluate` is :class:`DynamicsSegment` over many queries at once:
+    the intervals the queries fall in are stepped together on their grids
+    (one ``rigid_body_step`` on arrays per grid step, over the intervals
+    still stepping), each query takes the state at its grid point
+    (:func:`grid_point`) and one vectorized partial step from there: what
+    the float path computes, to rounding (the float path also removes the
+    rounding from the norm after each step).
+    """
+
+    #: Queries per :meth:`evaluate` call (the grid is stepped once per call).
+    block = 1 << 18
 
     def __init__(self, itp, Qc):
-        J, Jinv = scalar_inertia(itp.inertia)
-        tau = (0.0, 0.0, 0.0) if itp.torque is None else tuple(float(x) for x in itp.torque)
-        h = PROPAGATION_STEP if itp.step is None else itp.step
-        t, w = itp.t, itp.w
-        self._args = [
-            (float(t[i]), tuple(Qc[i].tolist()), tuple(w[i].tolist()), h, tau, J, Jinv) for i in range(t.size)
-        ]
+        self._J, self._Jinv = J, Jinv = scalar_inertia(itp.inertia)
+        self._tau = tau = (0.0, 0.0, 0.0) if itp.torque is None else tuple(float(x) for x in itp.torque)
+        self._h = PROPAGATION_STEP if itp.step is None else itp.step
+        self._t, self._q, self._w = itp.t, Qc, itp.w
+        self._coasting = tau == (0.0, 0.0, 0.0) and is_isotropic(J)
 
     def evaluate(self, idx, tq, q_out, w_out):
-        for i in np.unique(idx):
-            sel = np.nonzero(idx == i)[0]
-            qo, wo = _dynamics_states(self.segment(int(i)), tq[sel])
-            q_out[:, sel] = qo.T
-            w_out[:, sel] = wo.T
+        t0 = self._t[idx]
+        W0 = self._w[idx].T
+        if self._coasting:
+            q = coast(tuple(self._q[idx].T), tuple(W0), tq - t0, ArrayOps)
+            for k in range(4):
+                q_out[k] = q[k]
+            w_out[...] = W0
+            return
+        h, tau, J, Jinv = self._h, self._tau, self._J, self._Jinv
+        x = (tq - t0) / h
+        far = ~(x <= MAX_STEPS)
+        if far.any():
+            j = int(np.argmax(far))
+            _check_steps(x[j], float(tq[j]), h, float(t0[j]))
+        _, k, rest, near = grid_point(tq, t0, h, ArrayOps)
+        k = k.astype(np.intp)
+        # the intervals by their last grid index, descending: the ones still stepping are a prefix
+        U, inv = np.unique(idx, return_inverse=True)
+        kmax = np.zeros(U.size, dtype=np.intp)
+        np.maximum.at(kmax, inv, k)
+        order = np.argsort(-kmax, kind="stable")
+        pos = np.empty_like(order)
+        pos[order] = np.arange(U.size)
+        col = pos[inv]  # each query's column in the state arrays
+        kmax = kmax[order]
+        neg = -kmax
+        Qs = np.ascontiguousarray(self._q[U[order]].T)
+        Ws = np.ascontiguousarray(self._w[U[order]].T)
+        byk = np.argsort(k, kind="stable")
+        vals, first = np.unique(k[byk], return_index=True)
+        last = np.append(first[1:], byk.size)
+        with np.errstate(all="ignore"):
+            j = 0
+            for v, a, b in zip(vals.tolist(), first.tolist(), last.tolist()):
+                while j < v:  # step every interval whose queries reach past grid point j
+                    n = int(np.searchsorted(neg, -j))
+                    qn, wn = _step_rkmk4(
+                        0.0, tuple(Qs[:, :n]), tuple(Ws[:, :n]), h, tau, J, Jinv, True, ArrayOps.qexp
+                    )
+                    Qs[:, :n] = qn
+                    Ws[:, :n] = wn
+                    j += 1
+                sel = byk[a:b]
+                c = col[sel]
+                q_out[:, sel] = Qs[:, c]
+                w_out[:, sel] = Ws[:, c]
+            part = np.nonzero(rest > near)[0]
+            for a in range(0, part.size, 65536):
+                sel = part[a : a + 65536]
+                qn, wn = _step_rkmk4(
+                    0.0, tuple(q_out[:, sel]), tuple(w_out[:, sel]), rest[sel], tau, J, Jinv, True, ArrayOps.qexp
+                )
+                q_out[:, sel] = qn
+                w_out[:, sel] = wn
+        bad = ~(np.isfinite(q_out).all(axis=0) & np.isfinite(w_out).all(axis=0))
+        if bad.any():
+            j = int(np.argmax(bad))
+            raise DivergenceError(float(t0[j]), float(tq[j]), h, W0[:, j].tolist())
 
     def segment(self, i, direction=1.0):
-        return DynamicsSegment(*self._args[i], direction)
+        t, q, w = self._t, self._q, self._w
+        return DynamicsSegment(
+            float(t[i]),
+            tuple(q[i].tolist()),
+            tuple(w[i].tolist()),
+            self._h,
+            self._tau,
+            self._J,
+            self._Jinv,
+            direction,
+        )
 
 
 def build_batch(method, itp, Qc, phi, options):

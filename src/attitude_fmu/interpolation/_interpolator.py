@@ -246,8 +246,9 @@ class Interpolator:
         M = tq.size
         qo = np.empty((M, 4))  # C-ordered outputs, written in place block by block
         wo = np.empty((M, 3))
-        for s in range(0, M, _BLOCK):
-            e = min(M, s + _BLOCK)
+        B = getattr(self._form, "block", _BLOCK)
+        for s in range(0, M, B):
+            e = min(M, s + B)
             ib = self._locate(tq[s:e]) if idx is None else idx[s:e]
             self._form.evaluate(ib, tq[s:e], qo[s:e].T, wo[s:e].T)
         return qo, wo
