@@ -40,7 +40,7 @@ from scipy.spatial.transform import Rotation, Slerp
 from attitude_fmu import _scalar
 from attitude_fmu.interpolation import Interpolator
 from attitude_fmu.interpolation._segment import build_segment
-from attitude_fmu.testing import coning
+from attitude_fmu.testing import coning, free_body_inertia
 
 BUDGET = 5.0
 
@@ -108,6 +108,10 @@ def main(argv=None):
         print(
             f"| {label(method, opts, rates)} | {dt * 1e3:.1f} | {M / dt / 1e6:.2f} | {ratio:.2f} | {mark} |"
         )
+    # method="propagate": rkmk4 from each sample at the default 1e-3 s step (no budget)
+    itp = Interpolator(t, q, w, "propagate", inertia=free_body_inertia())
+    dt = best(lambda: itp(tq), repeat)
+    print(f"| propagate (w) | {dt * 1e3:.1f} | {M / dt / 1e6:.2f} | {anchor / dt:.2f} |  |")
 
     # ---- sizes: the same queries over 1e2 .. 1e6 samples
     sizes = [int(x) for x in args.sizes.split(",") if x.strip()]
