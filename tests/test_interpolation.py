@@ -67,6 +67,25 @@ def test_registry_lists_every_method():
     assert set(METHODS) == {"linear", "slerp", "hermite", "polynomial", "squad", "propagate"}
 
 
+def test_registry_names_builders_that_exist_and_the_fmu_ships():
+    # every builder an entry names resolves; its module is imported by _builder_modules, so
+    # the FMU's bundler (which follows import statements) ships it
+    import ast
+    import inspect
+
+    from attitude_fmu.interpolation import _registry as R
+
+    tree = ast.parse(inspect.getsource(R._builder_modules))
+    shipped = {"." + a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names}
+    for method, spec in METHODS.items():
+        assert spec.batch, method
+        for kind in ("batch", "segment", "interval"):
+            path = getattr(spec, kind)
+            if path:
+                assert path.partition(":")[0] in shipped, (method, kind, path)
+                assert callable(R.builder(method, kind)), (method, kind)
+
+
 def test_registry_claims_are_what_the_tests_measure():
     # the continuity and order the registry states are the ones the tests below measure
     for method, opts, _rates, order in ORDERS:

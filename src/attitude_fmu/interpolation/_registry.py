@@ -209,6 +209,13 @@ METHODS = {
 _BUILDERS = {}
 
 
+def _builder_modules():
+    """Import the modules the entries name: here as import statements, which the FMU's bundler
+    (``fmu_tools``, it follows imports) sees. A new method's module joins this line; a test
+    checks that every module an entry names is on it."""
+    from . import _extrapolate, _intervals, _squad  # noqa: F401
+
+
 def builder(method, kind):
     """The function a method's entry names for ``kind`` (``"batch"``, ``"segment"``, ``"interval"``).
 
@@ -221,6 +228,7 @@ def builder(method, kind):
         path = getattr(METHODS[method], kind)
         if not path:
             return None
+        _builder_modules()
         module, _, name = path.partition(":")
         f = _BUILDERS[key] = getattr(importlib.import_module(module, __package__), name)
     return f
