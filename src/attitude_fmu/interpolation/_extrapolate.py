@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from .. import _scalar as S
@@ -249,7 +247,15 @@ class _Propagation:
             for a in range(0, part.size, 65536):
                 sel = part[a : a + 65536]
                 qn, wn = _step_rkmk4(
-                    0.0, tuple(q_out[:, sel]), tuple(w_out[:, sel]), rest[sel], tau, J, Jinv, True, ArrayOps.qexp
+                    0.0,
+                    tuple(q_out[:, sel]),
+                    tuple(w_out[:, sel]),
+                    rest[sel],
+                    tau,
+                    J,
+                    Jinv,
+                    True,
+                    ArrayOps.qexp,
                 )
                 q_out[:, sel] = qn
                 w_out[:, sel] = wn
