@@ -122,6 +122,10 @@ class FloatOps:
         """``x`` with ``part`` at indices ``k``."""
         return part
 
+    @staticmethod
+    def floor(x):
+        return math.floor(x)
+
 
 class ArrayOps:
     """Primitives on numpy arrays (the batch path); Horner sums run in place."""
@@ -200,3 +204,5 @@ class ArrayOps:
         x = np.array(x)
         x[k] = part
         return x
+
+    floor = staticmethod(np.floor)
