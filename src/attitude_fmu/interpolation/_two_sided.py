@@ -420,7 +420,9 @@ def combine(p, dp, u, consts, normalize, ops):
         f * v[2] + g * pz + 2.0 * (pw * dz - cr[2]),
     )
     if normalize:
-        r = 1.0 / ops.sqrt(n2)
+        # by |q| itself, not |p|: equal in exact arithmetic (|M| = 1), but the
+        # rounding of M would leave |q| a few ulps off 1
+        r = 1.0 / ops.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
         q = (q[0] * r, q[1] * r, q[2] * r, q[3] * r)
     return q, wT, n2
 
