@@ -9,6 +9,7 @@ share a module name cannot coexist in one process, see FMI-NOTES.md).
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -45,6 +46,17 @@ def initial_values(inputs, start):
     i = int(np.searchsorted(times, start - 1e-12 * max(1.0, abs(start)), side="left")) - 1
     i = max(i, 0)
     return {n: float(inputs[n][i]) for n in inputs.dtype.names if n != "time"}
+
+
+def compile_c(source: Path, dest_dir: Path) -> Path:
+    """``source`` (a C host of the FMU) compiled with gcc into ``dest_dir``; the executable's path."""
+    cc = shutil.which("gcc") or shutil.which("cc")
+    assert cc is not None, "gcc is needed (./build.sh installs it)"
+    exe = dest_dir / "host"
+    subprocess.run(
+        [cc, "-O2", "-Wall", "-o", str(exe), str(source), "-ldl", "-lm"], check=True, capture_output=True
+    )
+    return exe
 
 
 def run_script(code: str, *, timeout=120, cwd=None) -> subprocess.CompletedProcess:

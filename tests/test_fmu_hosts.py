@@ -12,7 +12,6 @@ has the venv on PATH. Every host runs in a subprocess.
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
 import textwrap
@@ -21,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmu_helpers import HERE, OUT_NAMES, att_angle, run_script
+from fmu_helpers import HERE, OUT_NAMES, att_angle, compile_c, run_script
 from numpy.testing import assert_allclose
 
 from attitude_fmu.fmu_tools import build_fmu
@@ -38,15 +37,7 @@ def fmu(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def c_host(tmp_path_factory):
-    cc = shutil.which("gcc") or shutil.which("cc")
-    assert cc is not None, "gcc is needed (./build.sh installs it)"
-    exe = tmp_path_factory.mktemp("c_host") / "host"
-    subprocess.run(
-        [cc, "-O2", "-Wall", "-o", str(exe), str(ROOT / "examples" / "c_host" / "host.c"), "-ldl", "-lm"],
-        check=True,
-        capture_output=True,
-    )
-    return exe
+    return compile_c(ROOT / "examples" / "c_host" / "host.c", tmp_path_factory.mktemp("c_host"))
 
 
 def _bare_env(**extra):

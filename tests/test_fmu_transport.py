@@ -22,13 +22,12 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import subprocess
 import zipfile
 from urllib.parse import quote
 
 import pytest
-from fmu_helpers import HERE, run_script
+from fmu_helpers import HERE, compile_c, run_script
 
 from attitude_fmu import fmu_interface as FI
 from attitude_fmu.fmu_tools import build_fmu
@@ -62,15 +61,7 @@ def unzipped(fmu, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def script_host(tmp_path_factory):
-    cc = shutil.which("gcc") or shutil.which("cc")
-    assert cc is not None, "gcc is needed (./build.sh installs it)"
-    exe = tmp_path_factory.mktemp("script_host") / "host"
-    subprocess.run(
-        [cc, "-O2", "-Wall", "-o", str(exe), str(HERE / "fmi_script_host.c"), "-ldl", "-lm"],
-        check=True,
-        capture_output=True,
-    )
-    return exe
+    return compile_c(HERE / "fmi_script_host.c", tmp_path_factory.mktemp("script_host"))
 
 
 # ====================================================================== the script
