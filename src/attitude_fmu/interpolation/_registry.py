@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import importlib
 import math
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -206,7 +207,7 @@ METHODS = {
 }
 
 
-_BUILDERS = {}
+_BUILDERS: dict[tuple[str, str], Callable[..., Any]] = {}
 
 
 def _builder_modules():
