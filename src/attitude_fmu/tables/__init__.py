@@ -69,6 +69,19 @@ def _is_aem(path: Path) -> bool:
     return path.suffix.lower() == ".aem"
 
 
+def _kind(path, scalar_first):
+    """``(Path, is an AEM)`` of a table file that exists; ``scalar_first`` refused for an AEM."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    aem = _is_aem(path)
+    if aem and scalar_first:
+        raise ValueError(
+            f"{path}: `scalar_first` applies to CSV files only; an AEM states its own quaternion order."
+        )
+    return path, aem
+
+
 def read_table(
     path: str | os.PathLike, *, scalar_first: bool = False, body_frame: str | None = None, strict: bool = True
 ) -> AttitudeTable:
@@ -103,14 +116,8 @@ def read_table(
     FileNotFoundError
         No such file.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
-    if _is_aem(path):
-        if scalar_first:
-            raise ValueError(
-                f"{path}: `scalar_first` applies to CSV files only; an AEM states its own quaternion order."
-            )
+    path, aem = _kind(path, scalar_first)
+    if aem:
         return read_aem(path, body_frame=body_frame, strict=strict)
     return read_csv(path, scalar_first=scalar_first)
 
@@ -128,14 +135,8 @@ def iter_chunks(path, on_chunk, *, scalar_first=False, body_frame=None, strict=T
     count) run at its end, before ``last``. Errors are those of
     :func:`read_table`; memory is proportional to a block (4 MiB of text).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
-    if _is_aem(path):
-        if scalar_first:
-            raise ValueError(
-                f"{path}: `scalar_first` applies to CSV files only; an AEM states its own quaternion order."
-            )
+    path, aem = _kind(path, scalar_first)
+    if aem:
         with open(path, "rb") as f:
             _read_aem(f, path, body_frame, strict, on_chunk=on_chunk)
         return

@@ -60,11 +60,7 @@ class AttitudeTable:
         columns=None,
         source=None,
     ):
-        self.source = source
-        self.epoch = epoch
-        self.metadata = dict(metadata or {})
-        self.method = method
-        self.degree = None if degree is None else int(degree)
+        self._describe(source, epoch, metadata, method, degree)
         self._segments = list(segments) if segments else []
         if self._segments and len(self._segments) > 1:
             self.t = as_array(t, "t")
@@ -89,9 +85,7 @@ class AttitudeTable:
             if col.shape != (n,):
                 raise ValueError(f"Expected column `{name}` to have shape {(n,)}, got {col.shape}.")
             self.columns[name] = col
-        if span is None:
-            span = (float(self.t[0]), float(self.t[-1])) if n else (0.0, 0.0)
-        self.span = (float(span[0]), float(span[1]))
+        self._set_span(span)
         if not self.span[0] <= self.span[1]:
             raise ValueError(f"Expected `span` to be (start, stop) with start <= stop, got {span!r}.")
 
@@ -118,19 +112,25 @@ class AttitudeTable:
         before calling this, so the arrays are not copied a second time.
         """
         self = cls.__new__(cls)
+        self._describe(source, epoch, metadata, method, degree)
+        self._segments = list(segments) if segments and len(segments) > 1 else []
+        self.t, self.q, self.w = t, q, w
+        self.columns = dict(columns or {})
+        self._set_span(span)
+        return self
+
+    def _describe(self, source, epoch, metadata, method, degree):
         self.source = source
         self.epoch = epoch
         self.metadata = dict(metadata or {})
         self.method = method
         self.degree = None if degree is None else int(degree)
-        self._segments = list(segments) if segments and len(segments) > 1 else []
-        self.t, self.q, self.w = t, q, w
-        self.columns = dict(columns or {})
-        n = t.size
+
+    def _set_span(self, span):
+        """``span``, or the first to the last time."""
         if span is None:
-            span = (float(t[0]), float(t[-1])) if n else (0.0, 0.0)
+            span = (float(self.t[0]), float(self.t[-1])) if self.t.size else (0.0, 0.0)
         self.span = (float(span[0]), float(span[1]))
-        return self
 
     @property
     def segments(self) -> list:
