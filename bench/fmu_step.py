@@ -31,7 +31,6 @@ the ratio to the pass-through measured in the same run.
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 import tempfile
 import time
@@ -40,24 +39,14 @@ from pathlib import Path
 import numpy as np
 from _report import footer, header
 
+from attitude_fmu.fmu_tools import pythonfmu_build
+
 HERE = Path(__file__).resolve().parent
 BUDGET = {"linear": 1.5, "slerp": 1.5, "hermite": 1.5, "polynomial": 1.5, "squad": 1.5, "propagate": 3.0}
 
 
 def build_passthrough(dest: Path) -> Path:
-    cmd = [
-        sys.executable,
-        "-m",
-        "pythonfmu",
-        "build",
-        "-f",
-        str(HERE / "passthrough" / "PassThrough.py"),
-        "-d",
-        str(dest),
-        "--no-external-tool",
-    ]
-    subprocess.run(cmd, check=True, capture_output=True)
-    return dest / "PassThrough.fmu"
+    return pythonfmu_build(HERE / "passthrough" / "PassThrough.py", dest, "--no-external-tool")
 
 
 def run_simulate(fmu, inputs, stop, step, start_values, outputs):

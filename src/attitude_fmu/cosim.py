@@ -37,8 +37,6 @@ from __future__ import annotations
 
 import math
 import shutil
-import subprocess
-import sys
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -113,22 +111,9 @@ def build_controller_fmu(dest="dist") -> Path:
         )
     dest = Path(dest).resolve()
     dest.mkdir(parents=True, exist_ok=True)
-    cmd = [
-        sys.executable,
-        "-m",
-        "pythonfmu",
-        "build",
-        "-f",
-        str(CONTROLLER_SOURCE),
-        "-d",
-        str(dest),
-        "--no-external-tool",
-    ]
-    proc = subprocess.run(cmd, cwd=str(CONTROLLER_SOURCE.parent), capture_output=True, text=True)
-    out = dest / "Controller.fmu"
-    if proc.returncode != 0 or not out.is_file():
-        raise RuntimeError(f"pythonfmu build failed (exit {proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
-    return out
+    from .fmu_tools import pythonfmu_build
+
+    return pythonfmu_build(CONTROLLER_SOURCE, dest, "--no-external-tool", cwd=CONTROLLER_SOURCE.parent)
 
 
 def build_ssp(dest, plant_fmu=None, controller_fmu=None, ssd=None) -> Path:

@@ -442,31 +442,31 @@ def build_fmu(dest="dist", *, source=None) -> Path:
         stage = tmp / "stage"
         stage.mkdir()
         loader, private_dir, tag, runtime = _stage_sources(stage, script, package, version)
-        built = tmp / "out"
-        cmd = [
-            sys.executable,
-            "-m",
-            "pythonfmu",
-            "build",
-            "-f",
-            str(loader),
-            "-d",
-            str(built),
-            *_BUILD_OPTIONS,
-            str(private_dir),
-        ]
-        proc = subprocess.run(cmd, cwd=str(tmp), capture_output=True, text=True)
-        fmu = built / "Attitude.fmu"
-        if proc.returncode != 0 or not fmu.is_file():
-            raise RuntimeError(
-                f"pythonfmu build failed (exit {proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
-            )
+        fmu = pythonfmu_build(
+            loader, tmp / "out", *_BUILD_OPTIONS, str(private_dir), cwd=tmp, name="Attitude"
+        )
         shim = _build_shim(tmp)
         out = dest / "Attitude.fmu"
         partial = dest / ".Attitude.fmu.partial"
         _finish_fmu(fmu, partial, shim, tmp, runtime)
         os.replace(partial, out)
     return out
+
+
+def pythonfmu_build(script, dest, *options, cwd=None, name=None) -> Path:
+    """``pythonfmu build -f script -d dest *options`` (in ``cwd``); the FMU it wrote.
+
+    The FMU is ``dest/<name>.fmu``, ``name`` the slave class (default: the
+    script's stem). Raises RuntimeError, with
+    pythonfmu's output, when it fails or writes no FMU.
+    """
+    script, dest = Path(script), Path(dest)
+    cmd = [sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(dest), *options]
+    proc = subprocess.run(cmd, cwd=None if cwd is None else str(cwd), capture_output=True, text=True)
+    fmu = dest / f"{name or script.stem}.fmu"
+    if proc.returncode != 0 or not fmu.is_file():
+        raise RuntimeError(f"pythonfmu build failed (exit {proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
+    return fmu
 
 
 def _build_shim(tmp: Path) -> Path:
