@@ -18,17 +18,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .models import _FMI_TYPES
 from .spec import Catalog
 
 __all__ = ["closed_loop_catalog", "ClosedLoopModel"]
-
-_FMI_TYPES = {
-    "Real": "real",
-    "Integer": "integer",
-    "Enumeration": "integer",
-    "Boolean": "boolean",
-    "String": "string",
-}
 
 
 def _path(model, key, base_dir, error):
