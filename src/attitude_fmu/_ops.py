@@ -46,6 +46,11 @@ class FloatOps:
         return a if c else b
 
     @staticmethod
+    def cos_sin(a):
+        """``cos(a)``, ``sin(a)``."""
+        return math.cos(a), math.sin(a)
+
+    @staticmethod
     def any(c):
         return bool(c)
 
@@ -145,6 +150,23 @@ class ArrayOps:
         return bool(np.any(c))
 
     @staticmethod
+    def cos_sin(a):
+        """``cos(a)``, ``sin(a)`` from one ``tan(a/2)`` (one libm call where two cost ~30 %
+        more): ``c = (1 - t)(1 + t) / (1 + t^2)``, ``s = 2 t / (1 + t^2)``; within a few ulps
+        of 1 of ``np.cos``/``np.sin`` in absolute terms for any ``a`` (``|t|`` near the pole
+        at ``a = pi`` stays below ~1e16, so ``t^2`` never overflows)."""
+        t = np.tan(0.5 * a)
+        r = t * t
+        r += 1.0
+        np.reciprocal(r, out=r)
+        c = 1.0 - t
+        c *= 1.0 + t
+        c *= r
+        t *= r
+        t *= 2.0
+        return c, t
+
+    @staticmethod
     def value(f, u):
         """A user callable's value at ``u``, as a component."""
         return np.asarray(f(u), dtype=float) * np.ones_like(u)
@@ -175,9 +197,14 @@ class ArrayOps:
     @staticmethod
     def horner_d(C, u):
         """Value and u-derivative at ``u`` (B,) of ``C`` (n, c, B): two (c, B) arrays."""
-        acc = C[-1].copy()
-        d = np.zeros_like(acc)
-        for k in range(C.shape[0] - 2, -1, -1):
+        n = C.shape[0]
+        if n == 1:
+            return C[0].copy(), np.zeros_like(C[0])
+        # the first step written out: d = C[n-1], acc = C[n-1] u + C[n-2]
+        d = C[-1].copy()
+        acc = C[-1] * u
+        acc += C[-2]
+        for k in range(n - 3, -1, -1):
             d *= u
             d += acc
             acc *= u

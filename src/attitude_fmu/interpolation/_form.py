@@ -104,8 +104,7 @@ def form_eval(PA, PB, theta, V1, timing, normalize, u, T, ops):
                 gd = ops.value(timing[2], u)
             wx, wy, wz = wx + gd * vx, wy + gd * vy, wz + gd * vz
         ang = theta * g
-        c = ops.cos(ang)
-        s = ops.sin(ang)
+        c, s = ops.cos_sin(ang)
         bx, by, bz, bw = ops.horner(PB, u)
         ax, ay, az, aw = c * ax + s * bx, c * ay + s * by, c * az + s * bz, c * aw + s * bw
     if normalize:

@@ -11,7 +11,7 @@ from ._extrapolate import CoastSegment, _check_coast, _coast, _dynamics_segment,
 from ._registry import _check_base, _check_intervals, _check_method, _check_turns, builder, needs_rates
 
 #: Queries are evaluated in blocks of this many (fits the caches).
-_BLOCK = 8192
+_BLOCK = 16384
 
 
 class Interpolator:
@@ -232,11 +232,14 @@ class Interpolator:
         last = t.size - 2
         if self._step is not None:
             # uniform samples: the guess is off by at most one; fix it exactly
-            idx = ((tq - t[0]) * self._inv_step).astype(np.intp)
-            np.clip(idx, 0, last, out=idx)
+            # (t[0] <= tq <= t[-1] here, so the guess is never negative)
+            x = tq - t[0]
+            x *= self._inv_step
+            idx = x.astype(np.intp)
+            np.minimum(idx, last, out=idx)
             idx -= t[idx] > tq
-            np.clip(idx, 0, last, out=idx)
-            idx += (t[idx + 1] <= tq) & (idx < last)
+            idx += t[idx + 1] <= tq
+            np.minimum(idx, last, out=idx)
             return idx
         idx = np.searchsorted(t, tq, side="right") - 1
         np.clip(idx, 0, last, out=idx)

@@ -89,7 +89,7 @@ def squad_eval(th1, th2, A, Ae1, P, phi, u, T, ops):
     with ``E = exp(h L)``.
     """
     a1, a2 = u * th1, u * th2
-    c1, s1, c2, s2 = ops.cos(a1), ops.sin(a1), ops.cos(a2), ops.sin(a2)
+    (c1, s1), (c2, s2) = ops.cos_sin(a1), ops.cos_sin(a2)
     k00, k01, k10, k11 = c1 * c2, c1 * s2, s1 * c2, s1 * s2
     # dk/du (c' = -th s, s' = th c)
     d00 = -(th1 * k10 + th2 * k01)
@@ -125,10 +125,10 @@ def squad_eval(th1, th2, A, Ae1, P, phi, u, T, ops):
     an2 = x0 * x0 + x1 * x1 + x2 * x2
     an = ops.sqrt(an2)
     tiny = an < 1e-4
-    sinc = ops.select(tiny, 1.0 - an2 / 6.0 + an2 * an2 / 120.0, ops.sin(an) / ops.select(tiny, 1.0, an))
+    ca, sa = ops.cos_sin(an)
+    sinc = ops.select(tiny, 1.0 - an2 / 6.0 + an2 * an2 / 120.0, sa / ops.select(tiny, 1.0, an))
     small = an < 1e-3
     sa = ops.select(small, 1.0, an)
-    ca = ops.cos(an)
     xy = x0 * y0 + x1 * y1 + x2 * y2
     xk = xy * ops.select(small, -1.0 / 3.0 + an2 / 30.0, (ca - sinc) / (sa * sa))
     E = (x0 * sinc, x1 * sinc, x2 * sinc, ca)

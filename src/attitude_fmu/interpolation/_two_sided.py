@@ -384,12 +384,13 @@ def form_constants(A, x, y, ops=ArrayOps):
 
 
 def combine(p, dp, u, consts, normalize, ops):
-    """Attitude and ``T`` times the body rate of the form at ``u``, from ``p`` and ``dp/du`` there."""
+    """Attitude, the factor ``r`` that normalizes it, ``n2 T`` times the body rate, and ``n2``,
+    of the form at ``u``, from ``p`` and ``dp/du`` there (``r = 1`` unless ``normalize``)."""
     A, Ax, Ay, Axy, hx, hy, v0, vc, vs = consts
     a1 = hx * u
     a2 = hy * u
-    c1, s1 = ops.cos(a1), ops.sin(a1)
-    c2, s2 = ops.cos(a2), ops.sin(a2)
+    c1, s1 = ops.cos_sin(a1)
+    c2, s2 = ops.cos_sin(a2)
     k0, k1, k2, k3 = c1 * c2, s1 * c2, c1 * s2, s1 * s2
     q = S.qmul(
         (
@@ -419,12 +420,11 @@ def combine(p, dp, u, consts, normalize, ops):
         f * v[1] + g * py + 2.0 * (pw * dy - cr[1]),
         f * v[2] + g * pz + 2.0 * (pw * dz - cr[2]),
     )
-    if normalize:
-        # by |q| itself, not |p|: equal in exact arithmetic (|M| = 1), but the
-        # rounding of M would leave |q| a few ulps off 1
-        r = 1.0 / ops.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        q = (q[0] * r, q[1] * r, q[2] * r, q[3] * r)
-    return q, wT, n2
+    # the factor that normalizes q (the caller applies it, on arrays into its
+    # output): by |q| itself, not |p|: equal in exact arithmetic (|M| = 1), but
+    # the rounding of M would leave |q| a few ulps off 1
+    r = 1.0 / ops.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) if normalize else 1.0
+    return q, r, wT, n2
 
 
 class TwoSidedForm:
@@ -488,12 +488,13 @@ class TwoSidedForm:
         u /= T
         pa, da = ArrayOps.horner_d(G[2 : 2 + 4 * n].reshape((n, 4) + G.shape[1:]), u)
         consts = self._split(G[2 + 4 * n :])
-        q, wT, n2 = combine(tuple(pa), tuple(da), u, consts, self.normalize, ArrayOps)
+        q, r, wT, n2 = combine(tuple(pa), tuple(da), u, consts, self.normalize, ArrayOps)
         for k in range(4):
-            q_out[k] = q[k]
+            np.multiply(q[k], r, out=q_out[k])
         n2 *= T
+        rT = np.reciprocal(n2, out=n2)
         for k in range(3):
-            np.divide(wT[k], n2, out=w_out[k])
+            np.multiply(wT[k], rT, out=w_out[k])
 
     def segment(self, i):
         """Plain-float evaluator of interval ``i``."""
@@ -524,9 +525,9 @@ class TwoSidedSegment:
         T = self.T
         u = (float(t) - self.t0) / T
         p, dp = FloatOps.horner_d(self.pa, u)
-        q, wT, n2 = combine(p, dp, u, self.consts, self.normalize, FloatOps)
+        q, r, wT, n2 = combine(p, dp, u, self.consts, self.normalize, FloatOps)
         den = n2 * T
-        return q, (wT[0] / den, wT[1] / den, wT[2] / den)
+        return (q[0] * r, q[1] * r, q[2] * r, q[3] * r), (wT[0] / den, wT[1] / den, wT[2] / den)
 
     def coefficients(self):
         """Every float the segment evaluates (for a finiteness check)."""
