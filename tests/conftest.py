@@ -3,6 +3,8 @@
 The ``path`` fixture runs one truth test over each way the library computes
 an interpolation (after quaternionic's jit/non-jit fixture and scipy's
 ``xp``): ``"batch"`` (``Interpolator(...)(t_query)``, numpy over queries),
+``"kernel"`` (the same call through the fused C kernel traced from the same
+formula, :mod:`attitude_fmu._kernels`, whatever the number of queries),
 ``"segment"`` (``Interpolator(...).segment(i)(t)``, the same coefficients on
 Python floats) and ``"stream"`` (a :class:`~attitude_fmu.stream.SampleStream`
 fed the samples one at a time, building each interval on floats from the
@@ -13,7 +15,7 @@ tests they all pass, not by comparing them with each other.
 import numpy as np
 import pytest
 
-PATHS = ("batch", "segment", "stream")
+PATHS = ("batch", "kernel", "segment", "stream")
 
 
 @pytest.fixture
@@ -65,6 +67,25 @@ def _stream_options(method, w, opts):
     return kw
 
 
+def call_batch(path, itp, tq):
+    """``itp(tq)`` on numpy (``"batch"``) or through its C kernel (``"kernel"``, any query count;
+    skipped where there is no compiler, or no kernel for the variant)."""
+    from attitude_fmu import _kernels
+    from attitude_fmu.interpolation import _interpolator
+
+    if path == "kernel":
+        if not _kernels.available():
+            pytest.skip("no C compiler here for the kernels")
+        if itp._kernel() is None:
+            pytest.skip(f"{itp.method} has no kernel here (a user callable in its formula)")
+    saved = _interpolator.KERNEL_MIN
+    _interpolator.KERNEL_MIN = 0 if path == "kernel" else np.inf
+    try:
+        return itp(tq)
+    finally:
+        _interpolator.KERNEL_MIN = saved
+
+
 def evaluate(path, t, q, w, method, t_query, **opts):
     """``(q, w)`` arrays of ``Interpolator(t, q, w, method, **opts)`` at ``t_query`` over ``path``.
 
@@ -77,8 +98,8 @@ def evaluate(path, t, q, w, method, t_query, **opts):
     from attitude_fmu.interpolation import Interpolator, window
 
     tq = np.asarray(t_query, dtype=float)
-    if path == "batch":
-        return Interpolator(t, q, w, method, **opts)(tq)
+    if path in ("batch", "kernel"):
+        return call_batch(path, Interpolator(t, q, w, method, **opts), tq)
     if path == "segment":
         itp = Interpolator(t, q, w, method, **opts)
         idx = np.clip(np.searchsorted(t, tq, side="right") - 1, 0, len(t) - 2)

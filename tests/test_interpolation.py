@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import evaluate
+from conftest import call_batch, evaluate
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
@@ -344,10 +344,10 @@ def _both_sides(path, method, opts, rates, t, q, w):
         n = inner.size
         return qo[:n], wo[:n], qo[n:], wo[n:], STREAM_SIDE
     itp = make(method, opts, rates, t, q, w)
-    if path == "batch":  # the batch call takes the right-hand interval at a sample time
+    if path in ("batch", "kernel"):  # the batch call takes the right-hand interval at a sample time
         idx = np.arange(1, t.size - 1)
         qa, wa = zip(*[itp.segment(i - 1)(x) for i, x in zip(idx, inner)])
-        qb, wb = itp(inner)
+        qb, wb = call_batch(path, itp, inner)
         return np.array(qa), np.array(wa), qb, wb, 1e-15 * 4
     sides = [(itp.segment(i - 1)(t[i]), itp.segment(i)(t[i])) for i in range(1, t.size - 1)]
     qa, wa = zip(*[a for a, _ in sides])

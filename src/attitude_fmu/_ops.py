@@ -72,6 +72,11 @@ class FloatOps:
         return 0.0
 
     @staticmethod
+    def rows(G, start, n, c):
+        """Rows ``n`` x ``c`` of the components ``G[start:]`` (the horner layout)."""
+        return [tuple(G[start + i * c : start + (i + 1) * c]) for i in range(n)]
+
+    @staticmethod
     def horner(C, u):
         """Value at ``u`` of the polynomial with coefficient rows ``C`` (ascending powers).
 
@@ -184,6 +189,11 @@ class ArrayOps:
         """:func:`attitude_fmu.quaternion.log` on components."""
         v = Q.log(np.stack(np.broadcast_arrays(*q), axis=-1))
         return v[..., 0], v[..., 1], v[..., 2]
+
+    @staticmethod
+    def rows(G, start, n, c):
+        """Rows ``n`` x ``c`` of a table ``G`` (F, B) from row ``start``: the horner layout (n, c, B)."""
+        return G[start : start + n * c].reshape((n, c) + G.shape[1:])
 
     @staticmethod
     def horner(C, u):

@@ -155,18 +155,17 @@ class _Form:
         self._G = np.ascontiguousarray(np.concatenate(rows, axis=0))
         self._n = n
 
-    def _split(self, G):
-        """(t0, T, PA, theta, PB, V1, timing) views of a gathered table (F, B) or column (F,)."""
+    def _split(self, G, ops=ArrayOps):
+        """(t0, T, PA, theta, PB, V1, timing) of a gathered table (F, B) or column, in ``ops``' layout."""
         n = self._n
-        rest = G.shape[1:]
-        PA = G[2 : 2 + 4 * n].reshape((n, 4) + rest)
+        PA = ops.rows(G, 2, n, 4)
         o = 2 + 4 * n
         theta = PB = V1 = None
         if self._pb:
             theta = G[o]
-            PB = G[o + 1 : o + 1 + 4 * n].reshape((n, 4) + rest)
+            PB = ops.rows(G, o + 1, n, 4)
             o += 1 + 4 * n
-            V1 = G[o : o + 3 * (2 * n - 1)].reshape((2 * n - 1, 3) + rest)
+            V1 = ops.rows(G, o, 2 * n - 1, 3)
             o += 3 * (2 * n - 1)
         tim = self.timing
         if self._tim_rows is not None:
@@ -180,12 +179,17 @@ class _Form:
             tim = ("poly", tuple(F))
         return G[0], G[1], PA, theta, PB, V1, tim
 
+    def formula(self, G, tq, ops):
+        """One query's ``(q, 1, w, 1)`` from its interval's table column ``G`` (components) and
+        time ``tq``: the one evaluation, on arrays of queries here and traced into a fused
+        kernel by :mod:`attitude_fmu._kernels` (``timing=("call", ...)`` is not traceable)."""
+        t0, T, PA, theta, PB, V1, tim = self._split(G, ops)
+        q, w = form_eval(PA, PB, theta, V1, tim, self.normalize, (tq - t0) / T, T, ops)
+        return q, 1.0, w, 1.0
+
     def evaluate(self, idx, tq, q_out, w_out):
         """Fill ``q_out`` (4, B) and ``w_out`` (3, B) for intervals ``idx`` at times ``tq``."""
-        t0, T, PA, theta, PB, V1, tim = self._split(np.take(self._G, idx, axis=1))
-        u = tq - t0
-        u /= T
-        q, w = form_eval(PA, PB, theta, V1, tim, self.normalize, u, T, ArrayOps)
+        q, _, w, _ = self.formula(np.take(self._G, idx, axis=1), tq, ArrayOps)
         for k in range(4):
             q_out[k] = q[k]
         for k in range(3):

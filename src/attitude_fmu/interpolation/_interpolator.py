@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import _kernels
 from .. import quaternion as Q
 from .._checks import as_flag, as_query, as_scalar, as_times, as_vectors
 from ._branches import _branches
@@ -12,6 +13,10 @@ from ._registry import _check_base, _check_intervals, _check_method, _check_turn
 
 #: Queries are evaluated in blocks of this many (fits the caches).
 _BLOCK = 16384
+
+#: From this many queries on, a form with a ``formula`` is evaluated by its
+#: fused C kernel (:mod:`attitude_fmu._kernels`) where one can be compiled.
+KERNEL_MIN = 4096
 
 
 class Interpolator:
@@ -245,10 +250,22 @@ class Interpolator:
         np.clip(idx, 0, last, out=idx)
         return idx
 
+    def _kernel(self):
+        """The form's fused kernel, compiled (or loaded) on first use; None where there is none."""
+        k = self.__dict__.get("_kern", False)
+        if k is False:
+            f = getattr(self._form, "formula", None)
+            k = None if f is None else _kernels.kernel(f, self._form._G.shape[0])
+            self._kern = k
+        return k
+
     def _eval_interior(self, tq, idx=None):
         M = tq.size
         qo = np.empty((M, 4))  # C-ordered outputs, written in place block by block
         wo = np.empty((M, 3))
+        if M >= KERNEL_MIN and self._kernel() is not None:
+            self._kern(self._form._G, self._locate(tq) if idx is None else idx, tq, qo, wo)
+            return qo, wo
         B = getattr(self._form, "block", _BLOCK)
         for s in range(0, M, B):
             e = min(M, s + B)

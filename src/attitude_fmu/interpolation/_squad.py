@@ -167,9 +167,16 @@ class _Squad:
     def _split(G):
         return G[0], G[1], (G[2], G[3], G[4:8], G[8:12], G[12:28], G[28:31])
 
+    def formula(self, G, tq, ops):
+        """One query's ``(q, 1, w, 1)`` from its interval's table column ``G`` (components) and
+        time ``tq``: the one evaluation, on arrays of queries here and traced into a fused
+        kernel by :mod:`attitude_fmu._kernels`."""
+        t0, T, rec = self._split(G)
+        q, w = squad_eval(*rec, (tq - t0) / T, T, ops)
+        return q, 1.0, w, 1.0
+
     def evaluate(self, idx, tq, q_out, w_out):
-        t0, T, rec = self._split(np.take(self._G, idx, axis=1))
-        q, w = squad_eval(*rec, (tq - t0) / T, T, ArrayOps)
+        q, _, w, _ = self.formula(np.take(self._G, idx, axis=1), tq, ArrayOps)
         for k in range(4):
             q_out[k] = q[k]
         for k in range(3):

@@ -479,22 +479,24 @@ class TwoSidedForm:
             tuple(C[24:27]),
         )
 
+    def formula(self, G, tq, ops):
+        """One query's ``(q, r, wT, s)`` (attitude ``q r``, rate ``wT s``) from its interval's
+        table column ``G`` (components) and time ``tq``: the one evaluation, on arrays of
+        queries here and traced into a fused kernel by :mod:`attitude_fmu._kernels`."""
+        n = self._n
+        T = G[1]
+        u = (tq - G[0]) / T
+        pa, da = ops.horner_d(ops.rows(G, 2, n, 4), u)
+        q, r, wT, n2 = combine(tuple(pa), tuple(da), u, self._split(G[2 + 4 * n :]), self.normalize, ops)
+        return q, r, wT, 1.0 / (n2 * T)
+
     def evaluate(self, idx, tq, q_out, w_out):
         """Fill ``q_out`` (4, B) and ``w_out`` (3, B) for intervals ``idx`` at times ``tq``."""
-        n = self._n
-        G = np.take(self._G, idx, axis=1)
-        T = G[1]
-        u = tq - G[0]
-        u /= T
-        pa, da = ArrayOps.horner_d(G[2 : 2 + 4 * n].reshape((n, 4) + G.shape[1:]), u)
-        consts = self._split(G[2 + 4 * n :])
-        q, r, wT, n2 = combine(tuple(pa), tuple(da), u, consts, self.normalize, ArrayOps)
+        q, r, w, s = self.formula(np.take(self._G, idx, axis=1), tq, ArrayOps)
         for k in range(4):
             np.multiply(q[k], r, out=q_out[k])
-        n2 *= T
-        rT = np.reciprocal(n2, out=n2)
         for k in range(3):
-            np.multiply(wT[k], rT, out=w_out[k])
+            np.multiply(w[k], s, out=w_out[k])
 
     def segment(self, i):
         """Plain-float evaluator of interval ``i``."""
