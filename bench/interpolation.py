@@ -10,8 +10,9 @@ uniformly random over the span and sorted (as a simulation asks for them).
 Batch: wall time of ``Interpolator(...)(t_query)`` (attitude AND rate) per
 method, and of scipy's ``Slerp(t, Rotation)(t_query).as_quat()`` (attitude
 only) on the same data in the same run; the figure is the throughput ratio
-(scipy time / our time). The budget of docs/benchmarks.md: >= 5x for
-hermite, slerp and polynomial degree 7.
+(scipy time / our time). The budget of DESIGN.md: >= 5x for every
+interpolating method (``propagate`` integrates the dynamics from each
+sample: it has no such budget).
 
 Sizes: the same ratio over 1e2, 1e4 and 1e6 samples (``--sizes``).
 
@@ -38,23 +39,24 @@ import scipy
 from _report import footer, header
 from scipy.spatial.transform import Rotation, Slerp
 
-from attitude_fmu import _scalar
-from attitude_fmu.interpolation import Interpolator
+from attitude_fmu import _kernels, _scalar
+from attitude_fmu.interpolation import Interpolator, _interpolator
 from attitude_fmu.interpolation._segment import build_segment
 from attitude_fmu.testing import coning, free_body_inertia
 
 BUDGET = 5.0
+KERNEL_MIN = _interpolator.KERNEL_MIN
 
 BATCH = [
     ("hermite", {}, True, True),
     ("slerp", {}, False, True),
     ("polynomial", {"degree": 7}, True, True),
-    ("linear", {}, False, False),
-    ("slerp", {"timing": "rates"}, True, False),
-    ("polynomial", {"degree": 7}, False, False),
-    ("hermite", {"mean_rate": True}, True, False),
-    ("polynomial", {"degree": 11}, True, False),
-    ("squad", {}, False, False),
+    ("linear", {}, False, True),
+    ("slerp", {"timing": "rates"}, True, True),
+    ("polynomial", {"degree": 7}, False, True),
+    ("hermite", {"mean_rate": True}, True, True),
+    ("polynomial", {"degree": 11}, True, True),
+    ("squad", {}, False, True),
 ]
 
 
@@ -95,19 +97,33 @@ def main(argv=None):
         f"{M:,} queries, {t.size:,} samples; anchor scipy Slerp: {anchor * 1e3:.1f} ms "
         f"({M / anchor / 1e6:.2f} M/s)\n"
     )
-    print("| method | ms | M queries/s | x scipy Slerp | budget |")
-    print("|---|---:|---:|---:|---|")
+    print(
+        "Default: the fused C kernel of each form where one compiles "
+        f"(kernels {'on' if _kernels.available() else 'OFF: no compiler or ATTITUDE_FMU_NO_CC'}); "
+        "'numpy only': the same call with the kernels off (the fallback). "
+        "'first call': the first evaluation of a new Interpolator in this process, "
+        "the kernel's compilation or loading from the disk cache included.\n"
+    )
+    print("| method | ms | M queries/s | x scipy Slerp | budget | numpy only ms | x scipy Slerp | first call ms |")
+    print("|---|---:|---:|---:|---|---:|---:|---:|")
     failed = False
     for method, opts, rates, budgeted in BATCH:
         itp = Interpolator(t, q, w if rates else None, method, **opts)
+        t0 = time.perf_counter()
+        itp(tq)
+        first = time.perf_counter() - t0
         dt = best(lambda: itp(tq), repeat)
+        _interpolator.KERNEL_MIN = np.inf
+        dn = best(lambda: itp(tq), repeat)
+        _interpolator.KERNEL_MIN = KERNEL_MIN
         ratio = anchor / dt
         mark = ""
         if budgeted:
             mark = "ok" if ratio >= BUDGET else f"BELOW {BUDGET:g}x"
             failed |= ratio < BUDGET
         print(
-            f"| {label(method, opts, rates)} | {dt * 1e3:.1f} | {M / dt / 1e6:.2f} | {ratio:.2f} | {mark} |"
+            f"| {label(method, opts, rates)} | {dt * 1e3:.1f} | {M / dt / 1e6:.2f} | {ratio:.2f} | {mark} "
+            f"| {dn * 1e3:.1f} | {anchor / dn:.2f} | {first * 1e3:.0f} |"
         )
     # method="propagate": rkmk4 from each sample at the default 1e-3 s step (no budget)
     itp = Interpolator(t, q, w, "propagate", inertia=free_body_inertia())
