@@ -104,7 +104,10 @@ def main(argv=None):
         "'first call': the first evaluation of a new Interpolator in this process, "
         "the kernel's compilation or loading from the disk cache included.\n"
     )
-    print("| method | ms | M queries/s | x scipy Slerp | budget | numpy only ms | x scipy Slerp | first call ms |")
+    print(
+        "| method | ms | M queries/s | x scipy Slerp | budget "
+        "| numpy only ms | x scipy Slerp | first call ms |"
+    )
     print("|---|---:|---:|---:|---|---:|---:|---:|")
     failed = False
     for method, opts, rates, budgeted in BATCH:
