@@ -14,6 +14,10 @@ only) on the same data in the same run; the figure is the throughput ratio
 interpolating method (``propagate`` integrates the dynamics from each
 sample: it has no such budget).
 
+Floor: the memory traffic every evaluation must do (read the query times,
+write fresh (M, 4) and (M, 3) outputs), timed in the same run; each method's
+time is given as a multiple of it.
+
 Sizes: the same ratio over 1e2, 1e4 and 1e6 samples (``--sizes``).
 
 Per step: one ``segment(i)(t)`` call (plain floats), against an empty Python
@@ -132,6 +136,25 @@ def main(argv=None):
     itp = Interpolator(t, q, w, "propagate", inertia=free_body_inertia())
     dt = best(lambda: itp(tq), repeat)
     print(f"| propagate (w) | {dt * 1e3:.1f} | {M / dt / 1e6:.2f} | {anchor / dt:.2f} |  |")
+
+    # ---- the memory-traffic floor: read the times, write 7 fresh floats per query
+    def floor():
+        qo = np.empty((M, 4))
+        wo = np.empty((M, 3))
+        qo[:] = tq[:, None]
+        wo[:] = tq[:, None]
+        return qo, wo
+
+    dfl = best(floor, repeat)
+    print(
+        f"\nMemory-traffic floor (read the times, write fresh (M, 4) and (M, 3) arrays): "
+        f"{dfl * 1e3:.1f} ms ({M / dfl / 1e6:.1f} M queries/s); each method's time / floor:\n"
+    )
+    print("| method | x floor |")
+    print("|---|---:|")
+    for method, opts, rates, _ in BATCH:
+        itp = Interpolator(t, q, w if rates else None, method, **opts)
+        print(f"| {label(method, opts, rates)} | {best(lambda: itp(tq), repeat) / dfl:.1f} |")
 
     # ---- sizes: the same queries over 1e2 .. 1e6 samples
     sizes = [int(x) for x in args.sizes.split(",") if x.strip()]
