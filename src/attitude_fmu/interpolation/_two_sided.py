@@ -63,6 +63,10 @@ _ITERATIONS = 24
 #: iteration in the basin it started in.
 _MAX_STEP = 1.0
 
+#: Below this squared residual (|vec(err)| ~ 3e-13 rad) a Gauss-Newton step takes the slope
+#: of the step before (one slope fewer per solve; the root is unchanged).
+_STALE = 1e-25
+
 #: A root whose residual |vec(err)| (about half the attitude miss, rad) is
 #: below this counts as exact.
 EXACT = 1e-9
@@ -114,36 +118,47 @@ def _exph(v, ops):
 
 def _residual(d, xp, e, W0, s, ops):
     """``r = exp(y/2)* exp(x/2)* d`` at ``x = xp + s e``, ``y = W0 - x``; and ``x``, ``y``,
-    ``f = exp(x/2) exp(y/2)`` and ``exp(y/2)``."""
+    ``f = exp(x/2) exp(y/2)``, ``exp(x/2)`` and ``exp(y/2)``."""
     x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
     y = (W0[0] - x[0], W0[1] - x[1], W0[2] - x[2])
-    Ey = _exph(y, ops)
-    f = S.qmul(_exph(x, ops), Ey)
-    return S.qmul(S.qconj(f), d), x, y, f, Ey
+    qexp = ops.qexp
+    Ex = qexp((0.5 * x[0], 0.5 * x[1], 0.5 * x[2]))
+    Ey = qexp((0.5 * y[0], 0.5 * y[1], 0.5 * y[2]))
+    f = S.qmul(Ex, Ey)
+    return S.qmul((-f[0], -f[1], -f[2], f[3]), d), x, y, f, Ex, Ey
 
 
-def _jr(v, e, ops):
+def _jr(v, Ev, e, ops):
     """``Jr(v) e``: the right Jacobian of the rotation vector ``v`` applied to ``e``.
 
     ``d exp(v/2) = exp(v/2) (x) [Jr(v) dv / 2, 0]`` with
-    ``Jr(v) = I - (1 - cos n)/n^2 [v]x + (n - sin n)/n^3 [v]x^2``, ``n = |v|``.
+    ``Jr(v) = I - (1 - cos n)/n^2 [v]x + (n - sin n)/n^3 [v]x^2``, ``n = |v|``;
+    the two coefficients from ``Ev = exp(v/2) = (sin(n/2) v/n, cos(n/2))`` (no
+    trigonometric call): ``1 - cos n = 2 |vec Ev|^2`` and
+    ``n sin n = 2 cos(n/2) (vec Ev . v)``.
     """
-    n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
-    n = ops.sqrt(n2)
-    small = n < 1e-3
-    nn = ops.select(small, 1.0, n)
-    c1 = ops.select(small, 0.5 - n2 / 24.0, (1.0 - ops.cos(n)) / (nn * nn))
-    c2 = ops.select(small, 1.0 / 6.0 - n2 / 120.0, (n - ops.sin(n)) / (nn * nn * nn))
-    ve = _cross(v, e)
-    vve = _cross(v, ve)
-    return (e[0] - c1 * ve[0] + c2 * vve[0], e[1] - c1 * ve[1] + c2 * vve[1], e[2] - c1 * ve[2] + c2 * vve[2])
+    v0, v1, v2 = v
+    e0, e1, e2 = e
+    n2 = v0 * v0 + v1 * v1 + v2 * v2
+    small = n2 < 1e-6  # n < 1e-3: the series
+    nn = ops.select(small, 1.0, n2)
+    c1 = ops.select(small, 0.5 - n2 / 24.0, 2.0 * (Ev[0] * Ev[0] + Ev[1] * Ev[1] + Ev[2] * Ev[2]) / nn)
+    c2 = ops.select(
+        small,
+        1.0 / 6.0 - n2 / 120.0,
+        (n2 - 2.0 * Ev[3] * (Ev[0] * v0 + Ev[1] * v1 + Ev[2] * v2)) / (nn * nn),
+    )
+    # v x e and v x (v x e)
+    a0, a1, a2 = v1 * e2 - v2 * e1, v2 * e0 - v0 * e2, v0 * e1 - v1 * e0
+    b0, b1, b2 = v1 * a2 - v2 * a1, v2 * a0 - v0 * a2, v0 * a1 - v1 * a0
+    return (e0 - c1 * a0 + c2 * b0, e1 - c1 * a1 + c2 * b1, e2 - c1 * a2 + c2 * b2)
 
 
-def _slope(x, y, Ey, e, ops):
+def _slope(x, y, Ex, Ey, e, ops):
     """``g`` with ``dr/ds = 1/2 [g, 0] (x) r`` for the residual of :func:`_residual`:
     ``g = Jr(y) e - R(exp(y/2))^T Jr(x) e``."""
-    jy = _jr(y, e, ops)
-    rx = S.rotate(S.qconj(Ey), _jr(x, e, ops))
+    jy = _jr(y, Ey, e, ops)
+    rx = S.rotate((-Ey[0], -Ey[1], -Ey[2], Ey[3]), _jr(x, Ex, e, ops))
     return (jy[0] - rx[0], jy[1] - rx[1], jy[2] - rx[2])
 
 
@@ -160,13 +175,16 @@ def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
     (``state``: their residual of :func:`_residual` at ``s``).
     """
     live = True
-    r, x, y, f, Ey = _residual(d, xp, e, W0, s, ops) if state is None else state
+    select = ops.select
+    fabs = ops.fabs
+    r, x, y, f, Ex, Ey = _residual(d, xp, e, W0, s, ops) if state is None else state
+    g = None
     for it in range(iterations):
         # the nearest of +-err: the sign of its scalar part (both signs are the same attitude)
-        sg = ops.select(r[3] < 0.0, -1.0, 1.0)
-        rv = (r[0] * sg, r[1] * sg, r[2] * sg)
-        rr = _dot(rv, rv)
-        live = ops.select(live, rr > 1e-32, False)
+        sg = select(r[3] < 0.0, -1.0, 1.0)
+        rv0, rv1, rv2 = r[0] * sg, r[1] * sg, r[2] * sg
+        rr = rv0 * rv0 + rv1 * rv1 + rv2 * rv2
+        live = select(live, rr > 1e-32, False)
         if not ops.any(live):
             break
         keep = ops.few(live)
@@ -180,31 +198,35 @@ def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
                 ops.take(s, keep),
                 ops,
                 iterations - it,
-                tuple(sub(c) for c in (r, x, y, f, Ey)),
+                tuple(sub(c) for c in (r, x, y, f, Ex, Ey)),
             )
             res = ops.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
             out = [ops.put(a, keep, b) for a, b in zip((s, res, r[3] < 0.0), part[:3])]
             for fa, pa in zip((f, Ey), part[3:]):
                 out.append(tuple(ops.put(a, keep, b) for a, b in zip(fa, pa)))
             return tuple(out)
-        gv = _slope(x, y, Ey, e, ops)
+        # the slope where it was last taken while the residual is at rounding (the last step of a
+        # zero-residual solve: the root is where r = 0 with any slope; the slope moves by
+        # ~|step| |dJ/ds| / |J| since, so the root moves by less than rounding)
+        if g is None or ops.any(select(live, rr >= _STALE, False)):
+            g0, g1, g2 = g = _slope(x, y, Ex, Ey, e, ops)
         # J = vec(1/2 [g, 0] (x) r) * sg = 1/2 (r_w g + g x r_v) * sg
         rw = r[3] * sg
-        gx = _cross(gv, rv)
-        J = (0.5 * (rw * gv[0] + gx[0]), 0.5 * (rw * gv[1] + gx[1]), 0.5 * (rw * gv[2] + gx[2]))
-        JJ = _dot(J, J)
+        J0 = 0.5 * (rw * g0 + (g1 * rv2 - g2 * rv1))
+        J1 = 0.5 * (rw * g1 + (g2 * rv0 - g0 * rv2))
+        J2 = 0.5 * (rw * g2 + (g0 * rv1 - g1 * rv0))
+        JJ = J0 * J0 + J1 * J1 + J2 * J2
         # |J| at rounding: every s is the same motion; keep it
-        ok = ops.select(live, JJ > 1e-28, False)
-        step = ops.select(ok, -_dot(J, rv) / ops.select(ok, JJ, 1.0), 0.0)
-        step = ops.select(step > _MAX_STEP, _MAX_STEP, ops.select(step < -_MAX_STEP, -_MAX_STEP, step))
+        ok = select(live, JJ > 1e-28, False)
+        step = select(ok, -(J0 * rv0 + J1 * rv1 + J2 * rv2) / select(ok, JJ, 1.0), 0.0)
+        step = select(step > _MAX_STEP, _MAX_STEP, select(step < -_MAX_STEP, -_MAX_STEP, step))
         s = s + step
-        r, x, y, f, Ey = _residual(d, xp, e, W0, s, ops)
+        r, x, y, f, Ex, Ey = _residual(d, xp, e, W0, s, ops)
         rr2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
-        small = ops.fabs(step) <= 1e-9 * (1.0 + ops.fabs(s))
-        stalled = ops.select(small, rr2 >= rr, False)
-        live = ops.select(
-            live, ops.select(stalled, False, ops.fabs(step) > 1e-13 * (1.0 + ops.fabs(s))), False
-        )
+        astep = fabs(step)
+        tol = 1.0 + fabs(s)
+        stalled = select(astep <= 1e-9 * tol, rr2 >= rr, False)
+        live = select(live, select(stalled, False, astep > 1e-13 * tol), False)
     return s, ops.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]), r[3] < 0.0, f, Ey
 
 
