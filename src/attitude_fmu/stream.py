@@ -884,8 +884,8 @@ class _BufferSegments:
         self._cache = {}
 
     def _build(self, rs, j):
-        w = [r[2] for r in rs] if self._rates else None
-        return build_segment(self._method, [r[0] for r in rs], [r[1] for r in rs], w, j, **self._opts)
+        t, q, w = zip(*rs)
+        return build_segment(self._method, t, q, w if self._rates else None, j, **self._opts)
 
     def _store(self, key, seg):
         cache = self._cache

@@ -46,15 +46,14 @@ def build_segment(method, t, q, w, i, *, degree=None, **options):
         ``seg(t) -> (q, w)`` tuples of floats, ``seg.ambiguous`` the pi/T
         rule of the interval. Its sign follows the first sample of the window.
     """
-    make = builder(method, "segment")
-    if make is None:
-        raise ValueError(
-            f"method {method!r} has no float interval builder; use Interpolator(...).segment(i)."
-        )
-    if degree is None:
-        degree = METHODS[method].stream_degree
-    before, after = window(method, degree, w is not None)
-    lo, hi = max(0, i - before), min(len(t) - 1, i + 1 + after)
+    plan = _PLANS.get((method, degree, w is not None))
+    if plan is None:
+        plan = _plan(method, degree, w is not None)
+    make, degree, before, after = plan
+    lo = i - before if i > before else 0
+    hi = i + 1 + after
+    if hi > len(t) - 1:
+        hi = len(t) - 1
     # the sign chain and rotations of the window's intervals
     qa = tuple(q[lo])
     qs = [qa]
@@ -76,3 +75,21 @@ def build_segment(method, t, q, w, i, *, degree=None, **options):
     seg = make(method, t, qs, phis, w, i, i - lo, options)
     seg.ambiguous = bool(amb)
     return seg
+
+
+#: ``(method, degree, rates) -> (builder, degree, before, after)`` of the calls so far.
+_PLANS = {}
+
+
+def _plan(method, degree, rates):
+    """The segment builder, the degree and the window of ``method`` (kept in :data:`_PLANS`)."""
+    make = builder(method, "segment")
+    if make is None:
+        raise ValueError(
+            f"method {method!r} has no float interval builder; use Interpolator(...).segment(i)."
+        )
+    d = METHODS[method].stream_degree if degree is None else degree
+    plan = (make, d, *window(method, d, rates))
+    if len(_PLANS) < 64:
+        _PLANS[(method, degree, rates)] = plan
+    return plan

@@ -274,19 +274,26 @@ def _solve(d, W0, W1, ops=FloatOps):
     inv = 1.0 / ops.select(solved, sn, 1.0)
     e = (vx * inv, vy * inv, vz * inv)
     cot = c * inv  # cot(theta), theta the half angle of d
+    select = ops.select
     Dl = (W0[0] - W1[0], W0[1] - W1[1], W0[2] - W1[2])
-    de = _dot(e, Dl)
+    de = e[0] * Dl[0] + e[1] * Dl[1] + e[2] * Dl[2]
     Dp = (Dl[0] - de * e[0], Dl[1] - de * e[1], Dl[2] - de * e[2])
     ex = _cross(e, Dp)
-    xp = tuple(ops.select(solved, 0.5 * Dp[k] - 0.5 * cot * ex[k], 0.0) for k in range(3))
+    hc = 0.5 * cot
+    xp = (
+        select(solved, 0.5 * Dp[0] - hc * ex[0], 0.0),
+        select(solved, 0.5 * Dp[1] - hc * ex[1], 0.0),
+        select(solved, 0.5 * Dp[2] - hc * ex[2], 0.0),
+    )
     zero = 0.0 * sn
     s, res, flip, f, Ey = _gauss_newton(d, xp, e, W0, zero, ops)
     # f and Ey stay those of the final s unless a branch below changes s
-    fresh = not ops.any(ops.select(solved, False, True))
+    fresh = not ops.any(select(solved, False, True))
     # an exact root elsewhere needs data of the base's form: the rate change normal to e
     # and rates of one norm (both to rounding); only then restart
-    n0 = _norm(W0, ops)
-    n1 = _norm(W1, ops)
+    sqrt = ops.sqrt
+    n0 = sqrt(W0[0] * W0[0] + W0[1] * W0[1] + W0[2] * W0[2])
+    n1 = sqrt(W1[0] * W1[0] + W1[1] * W1[1] + W1[2] * W1[2])
     form = ops.fabs(de) + ops.fabs(n0 - n1) <= 1e-9 * (n0 + n1)
     need = ops.select(solved, ops.select(form, res > RESTART, False), False)
     if ops.any(need):
@@ -329,16 +336,22 @@ def _solve(d, W0, W1, ops=FloatOps):
     # a split far larger than the rates (x and y nearly cancelling) is what noise, or motion
     # off the base's form, makes of the split's weak observability at small steps
     # (|J| ~ |W|^2/12): not a motion; the smallest reference rate (s = 0) is kept instead
-    big = _split(xp, e, W0, s, ops) > SPLIT_MAX * (n0 + n1)
-    if ops.any(big):
-        r0 = _residual(d, xp, e, W0, zero, ops)[0]
-        fresh = False
-        s = ops.select(big, 0.0, s)
-        res = ops.select(big, ops.sqrt(r0[0] * r0[0] + r0[1] * r0[1] + r0[2] * r0[2]), res)
-        flip = ops.select(big, r0[3] < 0.0, flip)
-    s = ops.select(solved, s, 0.0)
     x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
     y = (W0[0] - x[0], W0[1] - x[1], W0[2] - x[2])
+    big = sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2]) + sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]) > (
+        SPLIT_MAX * (n0 + n1)
+    )
+    unsolved = ops.any(select(solved, False, True))
+    if ops.any(big) or unsolved:
+        if ops.any(big):
+            r0 = _residual(d, xp, e, W0, zero, ops)[0]
+            fresh = False
+            s = select(big, 0.0, s)
+            res = select(big, sqrt(r0[0] * r0[0] + r0[1] * r0[1] + r0[2] * r0[2]), res)
+            flip = select(big, r0[3] < 0.0, flip)
+        s = select(solved, s, 0.0)
+        x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
+        y = (W0[0] - x[0], W0[1] - x[1], W0[2] - x[2])
     if not fresh:
         Ey = _exph(y, ops)
         f = S.qmul(_exph(x, ops), Ey)
@@ -376,8 +389,11 @@ def residual_nodes(A, x, y, u, q, W, ops=ArrayOps):
 
 def residual_at(f, v, A, q, W):
     """:func:`residual_nodes` at one node from the base there: ``f = exp(u x/2) exp(u y/2)``
-    and its scaled body rate ``v`` (plain arithmetic: either backend)."""
-    r = S.qmul(S.qconj(f), S.qmul(S.qconj(A), q))
+    (None: 1, the base at ``u = 0``) and its scaled body rate ``v`` (plain arithmetic: either
+    backend)."""
+    r = S.qmul(S.qconj(A), q)
+    if f is not None:
+        r = S.qmul(S.qconj(f), r)
     a = S.qmul(r, (W[0], W[1], W[2], 0.0))
     b = S.qmul((v[0], v[1], v[2], 0.0), r)
     return r, (0.5 * (a[0] - b[0]), 0.5 * (a[1] - b[1]), 0.5 * (a[2] - b[2]), 0.5 * (a[3] - b[3]))
@@ -598,18 +614,19 @@ def _choose(d, W0, W1, phi, ops=FloatOps):
     scaled body rate ``v1``."""
     x, y, res, flip, solved, f, Ey = _solve(d, W0, W1, ops)
     v1 = _end_rate(x, y, Ey)
-    miss_two = _norm((v1[0] - W1[0], v1[1] - W1[1], v1[2] - W1[2]), ops)
-    miss_mean = 0.5 * (
-        _norm((W0[0] - phi[0], W0[1] - phi[1], W0[2] - phi[2]), ops)
-        + _norm((W1[0] - phi[0], W1[1] - phi[1], W1[2] - phi[2]), ops)
-    )
+    sqrt, select = ops.sqrt, ops.select
+    a0, a1, a2 = v1[0] - W1[0], v1[1] - W1[1], v1[2] - W1[2]
+    miss_two = sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    a0, a1, a2 = W0[0] - phi[0], W0[1] - phi[1], W0[2] - phi[2]
+    b0, b1, b2 = W1[0] - phi[0], W1[1] - phi[1], W1[2] - phi[2]
+    miss_mean = 0.5 * (sqrt(a0 * a0 + a1 * a1 + a2 * a2) + sqrt(b0 * b0 + b1 * b1 + b2 * b2))
     # a base that reaches -d overrules the chain's sign only when it is close to the data
-    trusted = ops.select(flip, res < FLIP_TRUST, True)
-    two = ops.select(solved, ops.select(trusted, miss_two <= REFUTE * miss_mean, False), False)
+    trusted = select(flip, res < FLIP_TRUST, True)
+    two = select(solved, select(trusted, miss_two <= REFUTE * miss_mean, False), False)
     # the mean rotation itself is refuted where it misses the rates by more than MEAN_MISS_MAX
     # (its axis is that of a near-whole-turn d, not the motion's): the verbatim form there
-    verb = ops.select(two, False, miss_mean > MEAN_MISS_MAX)
-    if ops.any(ops.select(two, False, True)):
+    verb = select(two, False, miss_mean > MEAN_MISS_MAX)
+    if ops.any(select(two, False, True)):
         # the fallbacks: y = 0, so f = exp(x/2) and v1 = x
         xm = tuple(ops.select(verb, 0.0, phi[k]) for k in range(3))
         fm = _exph(xm, ops)
