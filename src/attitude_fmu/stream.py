@@ -743,8 +743,15 @@ class SampleStream:
             elif self._itp is not None and self._buf_t[0] <= tau <= self._buf_t[-1]:
                 bt = self._buf_t
                 i = max(0, bisect_left(bt, tau) - 1)
+                segs = self._segs
+                if segs is not None and segs.after and tau == bt[i + 1] and i + 2 < len(bt):
+                    # at a sample with the interval after it held (squad, once the sample after
+                    # that arrived): that interval at u = 0, as the Interpolator takes it (the
+                    # same to rounding as the one before at u = 1: the curve is C1 there),
+                    # instead of rebuilding the one before on its longer window for this time
+                    i += 1
                 # a window reaching the newest sample changes with the next one
-                self._select(self._itp, bt, i, self._segs is None or i + 2 + self._segs.after > len(bt))
+                self._select(self._itp, bt, i, segs is None or i + 2 + segs.after > len(bt))
             if self._lo <= tau <= self._hi:
                 q, w = self._seg(tau)
                 return q, w, False, self._seg_amb

@@ -394,9 +394,16 @@ def residual_at(f, v, A, q, W):
     r = S.qmul(S.qconj(A), q)
     if f is not None:
         r = S.qmul(S.qconj(f), r)
-    a = S.qmul(r, (W[0], W[1], W[2], 0.0))
-    b = S.qmul((v[0], v[1], v[2], 0.0), r)
-    return r, (0.5 * (a[0] - b[0]), 0.5 * (a[1] - b[1]), 0.5 * (a[2] - b[2]), 0.5 * (a[3] - b[3]))
+    # 1/2 (r [W, 0] - [v, 0] r) = 1/2 [r_w (W - v) + r_v x (W + v), r_v . (v - W)]
+    rx, ry, rz, rw = r
+    m0, m1, m2 = W[0] - v[0], W[1] - v[1], W[2] - v[2]
+    p0, p1, p2 = W[0] + v[0], W[1] + v[1], W[2] + v[2]
+    return r, (
+        0.5 * (rw * m0 + (ry * p2 - rz * p1)),
+        0.5 * (rw * m1 + (rz * p0 - rx * p2)),
+        0.5 * (rw * m2 + (rx * p1 - ry * p0)),
+        -0.5 * (rx * m0 + ry * m1 + rz * m2),
+    )
 
 
 def form_constants(A, x, y, ops=ArrayOps):
