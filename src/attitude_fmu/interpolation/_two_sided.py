@@ -230,6 +230,52 @@ def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
     return s, ops.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]), r[3] < 0.0, f, Ey
 
 
+def _start(d, sn, e, xp, W0, nw, solved, ops):
+    """The start of the Gauss-Newton iteration: ``s`` of the third-order model of the attitude
+    condition (0 where the model does not hold).
+
+    With ``x = xp + s e``, ``y = W0 - x``, the rotation vector of ``exp(x/2) exp(y/2)`` is
+    (Baker-Campbell-Hausdorff) ``W0 + x x W0 / 2 + (2x - W0) x (x x W0) / 12 + O(|W|^4)``;
+    matching it to ``Z = 2 theta e`` (``d``'s) is a quadratic ``F0 + s F1 + s^2 F2 = 0``
+    in ``s``, solved by least squares and one Newton step. Its error in ``s`` is
+    ~|W|^2 relative (3e-5 at 0.013 rad per step), so the iteration then converges in
+    one step where it took two from ``s = 0``. Used where the rates are small
+    (``|W0| + |W1| < 1`` rad), the model's ``s`` is well conditioned and no larger than
+    the rates; elsewhere (and for constant spin, where every ``s`` is the same motion)
+    the smallest split ``s = 0``.
+    """
+    select = ops.select
+    e0, e1, e2 = e
+    w0, w1, w2 = W0
+    z = 2.0 * ops.atan2(sn, d[3])
+    # P = xp x W0, Q = e x W0, U = 2 xp - W0
+    P0, P1, P2 = xp[1] * w2 - xp[2] * w1, xp[2] * w0 - xp[0] * w2, xp[0] * w1 - xp[1] * w0
+    Q0, Q1, Q2 = e1 * w2 - e2 * w1, e2 * w0 - e0 * w2, e0 * w1 - e1 * w0
+    U0, U1, U2 = 2.0 * xp[0] - w0, 2.0 * xp[1] - w1, 2.0 * xp[2] - w2
+    # F0 = W0 - Z + P/2 + U x P / 12
+    a0 = w0 - z * e0 + 0.5 * P0 + (U1 * P2 - U2 * P1) / 12.0
+    a1 = w1 - z * e1 + 0.5 * P1 + (U2 * P0 - U0 * P2) / 12.0
+    a2 = w2 - z * e2 + 0.5 * P2 + (U0 * P1 - U1 * P0) / 12.0
+    # F1 = Q/2 + (U x Q + 2 e x P) / 12
+    b0 = 0.5 * Q0 + ((U1 * Q2 - U2 * Q1) + 2.0 * (e1 * P2 - e2 * P1)) / 12.0
+    b1 = 0.5 * Q1 + ((U2 * Q0 - U0 * Q2) + 2.0 * (e2 * P0 - e0 * P2)) / 12.0
+    b2 = 0.5 * Q2 + ((U0 * Q1 - U1 * Q0) + 2.0 * (e0 * P1 - e1 * P0)) / 12.0
+    # F2 = e x Q / 6
+    c0, c1, c2 = (e1 * Q2 - e2 * Q1) / 6.0, (e2 * Q0 - e0 * Q2) / 6.0, (e0 * Q1 - e1 * Q0) / 6.0
+    bb = b0 * b0 + b1 * b1 + b2 * b2
+    nw2 = nw * nw
+    ok = select(solved, select(nw < 1.0, bb > 1e-16 * nw2 * nw2, False), False)
+    s = -(a0 * b0 + a1 * b1 + a2 * b2) / select(ok, bb, 1.0)
+    # one Newton step on the quadratic
+    g0, g1, g2 = a0 + s * (b0 + s * c0), a1 + s * (b1 + s * c1), a2 + s * (b2 + s * c2)
+    h0, h1, h2 = b0 + 2.0 * s * c0, b1 + 2.0 * s * c1, b2 + 2.0 * s * c2
+    hh = h0 * h0 + h1 * h1 + h2 * h2
+    ok = select(ok, hh > 0.25 * bb, False)
+    s = s - (g0 * h0 + g1 * h1 + g2 * h2) / select(ok, hh, 1.0)
+    ok = select(ok, ops.fabs(s) <= nw, False)
+    return select(ok, s, 0.0)
+
+
 def _split(xp, e, W0, s, ops):
     x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
     return _norm(x, ops) + _norm((W0[0] - x[0], W0[1] - x[1], W0[2] - x[2]), ops)
@@ -286,14 +332,14 @@ def _solve(d, W0, W1, ops=FloatOps):
         select(solved, 0.5 * Dp[2] - hc * ex[2], 0.0),
     )
     zero = 0.0 * sn
-    s, res, flip, f, Ey = _gauss_newton(d, xp, e, W0, zero, ops)
+    sqrt = ops.sqrt
+    n0 = sqrt(W0[0] * W0[0] + W0[1] * W0[1] + W0[2] * W0[2])
+    n1 = sqrt(W1[0] * W1[0] + W1[1] * W1[1] + W1[2] * W1[2])
+    s, res, flip, f, Ey = _gauss_newton(d, xp, e, W0, _start(d, sn, e, xp, W0, n0 + n1, solved, ops), ops)
     # f and Ey stay those of the final s unless a branch below changes s
     fresh = not ops.any(select(solved, False, True))
     # an exact root elsewhere needs data of the base's form: the rate change normal to e
     # and rates of one norm (both to rounding); only then restart
-    sqrt = ops.sqrt
-    n0 = sqrt(W0[0] * W0[0] + W0[1] * W0[1] + W0[2] * W0[2])
-    n1 = sqrt(W1[0] * W1[0] + W1[1] * W1[1] + W1[2] * W1[2])
     form = ops.fabs(de) + ops.fabs(n0 - n1) <= 1e-9 * (n0 + n1)
     need = ops.select(solved, ops.select(form, res > RESTART, False), False)
     if ops.any(need):
