@@ -21,8 +21,9 @@ of ``d``, ``x = x_p + s e`` with
 ``exp(x/2) exp(y/2) = d`` fixes ``s``: it is solved by Gauss-Newton, with
 the exact derivative, on the vector part of ``exp(y/2)* exp(x/2)* d`` (a
 zero-residual problem for motion of the base's form, so the iteration
-converges quadratically to rounding), started from ``s = 0`` (the smallest
-``a``). The residual is close to periodic in ``s`` for large ``s`` (period
+converges quadratically to rounding), started from the ``s`` of a third-order
+model of the condition where the rates are small (:func:`_start`; one or two
+steps then reach rounding) and from ``s = 0`` (the smallest ``a``) elsewhere. The residual is close to periodic in ``s`` for large ``s`` (period
 ~ 2 pi), so when the first root leaves a large residual on data of the
 base's form (rate change normal to ``e``, rates of one norm) the iteration
 is restarted a few half-periods away and the smallest exact root is kept;
@@ -62,6 +63,10 @@ _ITERATIONS = 24
 #: A start's step is clipped to this (rad): a trust region that keeps the
 #: iteration in the basin it started in.
 _MAX_STEP = 1.0
+
+#: Below this squared residual (|vec(err)| ~ 3e-13 rad) a Gauss-Newton step takes the slope
+#: of the step before (one slope fewer per solve; the root is unchanged).
+_STALE = 1e-25
 
 #: A root whose residual |vec(err)| (about half the attitude miss, rad) is
 #: below this counts as exact.
@@ -114,36 +119,47 @@ def _exph(v, ops):
 
 def _residual(d, xp, e, W0, s, ops):
     """``r = exp(y/2)* exp(x/2)* d`` at ``x = xp + s e``, ``y = W0 - x``; and ``x``, ``y``,
-    ``f = exp(x/2) exp(y/2)`` and ``exp(y/2)``."""
+    ``f = exp(x/2) exp(y/2)``, ``exp(x/2)`` and ``exp(y/2)``."""
     x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
     y = (W0[0] - x[0], W0[1] - x[1], W0[2] - x[2])
-    Ey = _exph(y, ops)
-    f = S.qmul(_exph(x, ops), Ey)
-    return S.qmul(S.qconj(f), d), x, y, f, Ey
+    qexp = ops.qexp
+    Ex = qexp((0.5 * x[0], 0.5 * x[1], 0.5 * x[2]))
+    Ey = qexp((0.5 * y[0], 0.5 * y[1], 0.5 * y[2]))
+    f = S.qmul(Ex, Ey)
+    return S.qmul((-f[0], -f[1], -f[2], f[3]), d), x, y, f, Ex, Ey
 
 
-def _jr(v, e, ops):
+def _jr(v, Ev, e, ops):
     """``Jr(v) e``: the right Jacobian of the rotation vector ``v`` applied to ``e``.
 
     ``d exp(v/2) = exp(v/2) (x) [Jr(v) dv / 2, 0]`` with
-    ``Jr(v) = I - (1 - cos n)/n^2 [v]x + (n - sin n)/n^3 [v]x^2``, ``n = |v|``.
+    ``Jr(v) = I - (1 - cos n)/n^2 [v]x + (n - sin n)/n^3 [v]x^2``, ``n = |v|``;
+    the two coefficients from ``Ev = exp(v/2) = (sin(n/2) v/n, cos(n/2))`` (no
+    trigonometric call): ``1 - cos n = 2 |vec Ev|^2`` and
+    ``n sin n = 2 cos(n/2) (vec Ev . v)``.
     """
-    n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
-    n = ops.sqrt(n2)
-    small = n < 1e-3
-    nn = ops.select(small, 1.0, n)
-    c1 = ops.select(small, 0.5 - n2 / 24.0, (1.0 - ops.cos(n)) / (nn * nn))
-    c2 = ops.select(small, 1.0 / 6.0 - n2 / 120.0, (n - ops.sin(n)) / (nn * nn * nn))
-    ve = _cross(v, e)
-    vve = _cross(v, ve)
-    return (e[0] - c1 * ve[0] + c2 * vve[0], e[1] - c1 * ve[1] + c2 * vve[1], e[2] - c1 * ve[2] + c2 * vve[2])
+    v0, v1, v2 = v
+    e0, e1, e2 = e
+    n2 = v0 * v0 + v1 * v1 + v2 * v2
+    small = n2 < 1e-6  # n < 1e-3: the series
+    nn = ops.select(small, 1.0, n2)
+    c1 = ops.select(small, 0.5 - n2 / 24.0, 2.0 * (Ev[0] * Ev[0] + Ev[1] * Ev[1] + Ev[2] * Ev[2]) / nn)
+    c2 = ops.select(
+        small,
+        1.0 / 6.0 - n2 / 120.0,
+        (n2 - 2.0 * Ev[3] * (Ev[0] * v0 + Ev[1] * v1 + Ev[2] * v2)) / (nn * nn),
+    )
+    # v x e and v x (v x e)
+    a0, a1, a2 = v1 * e2 - v2 * e1, v2 * e0 - v0 * e2, v0 * e1 - v1 * e0
+    b0, b1, b2 = v1 * a2 - v2 * a1, v2 * a0 - v0 * a2, v0 * a1 - v1 * a0
+    return (e0 - c1 * a0 + c2 * b0, e1 - c1 * a1 + c2 * b1, e2 - c1 * a2 + c2 * b2)
 
 
-def _slope(x, y, Ey, e, ops):
+def _slope(x, y, Ex, Ey, e, ops):
     """``g`` with ``dr/ds = 1/2 [g, 0] (x) r`` for the residual of :func:`_residual`:
     ``g = Jr(y) e - R(exp(y/2))^T Jr(x) e``."""
-    jy = _jr(y, e, ops)
-    rx = S.rotate(S.qconj(Ey), _jr(x, e, ops))
+    jy = _jr(y, Ey, e, ops)
+    rx = S.rotate((-Ey[0], -Ey[1], -Ey[2], Ey[3]), _jr(x, Ex, e, ops))
     return (jy[0] - rx[0], jy[1] - rx[1], jy[2] - rx[2])
 
 
@@ -160,13 +176,16 @@ def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
     (``state``: their residual of :func:`_residual` at ``s``).
     """
     live = True
-    r, x, y, f, Ey = _residual(d, xp, e, W0, s, ops) if state is None else state
+    select = ops.select
+    fabs = ops.fabs
+    r, x, y, f, Ex, Ey = _residual(d, xp, e, W0, s, ops) if state is None else state
+    g = None
     for it in range(iterations):
         # the nearest of +-err: the sign of its scalar part (both signs are the same attitude)
-        sg = ops.select(r[3] < 0.0, -1.0, 1.0)
-        rv = (r[0] * sg, r[1] * sg, r[2] * sg)
-        rr = _dot(rv, rv)
-        live = ops.select(live, rr > 1e-32, False)
+        sg = select(r[3] < 0.0, -1.0, 1.0)
+        rv0, rv1, rv2 = r[0] * sg, r[1] * sg, r[2] * sg
+        rr = rv0 * rv0 + rv1 * rv1 + rv2 * rv2
+        live = select(live, rr > 1e-32, False)
         if not ops.any(live):
             break
         keep = ops.few(live)
@@ -180,32 +199,82 @@ def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
                 ops.take(s, keep),
                 ops,
                 iterations - it,
-                tuple(sub(c) for c in (r, x, y, f, Ey)),
+                tuple(sub(c) for c in (r, x, y, f, Ex, Ey)),
             )
             res = ops.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
             out = [ops.put(a, keep, b) for a, b in zip((s, res, r[3] < 0.0), part[:3])]
             for fa, pa in zip((f, Ey), part[3:]):
                 out.append(tuple(ops.put(a, keep, b) for a, b in zip(fa, pa)))
             return tuple(out)
-        gv = _slope(x, y, Ey, e, ops)
+        # the slope where it was last taken while the residual is at rounding (the last step of a
+        # zero-residual solve: the root is where r = 0 with any slope; the slope moves by
+        # ~|step| |dJ/ds| / |J| since, so the root moves by less than rounding)
+        if g is None or ops.any(select(live, rr >= _STALE, False)):
+            g0, g1, g2 = g = _slope(x, y, Ex, Ey, e, ops)
         # J = vec(1/2 [g, 0] (x) r) * sg = 1/2 (r_w g + g x r_v) * sg
         rw = r[3] * sg
-        gx = _cross(gv, rv)
-        J = (0.5 * (rw * gv[0] + gx[0]), 0.5 * (rw * gv[1] + gx[1]), 0.5 * (rw * gv[2] + gx[2]))
-        JJ = _dot(J, J)
+        J0 = 0.5 * (rw * g0 + (g1 * rv2 - g2 * rv1))
+        J1 = 0.5 * (rw * g1 + (g2 * rv0 - g0 * rv2))
+        J2 = 0.5 * (rw * g2 + (g0 * rv1 - g1 * rv0))
+        JJ = J0 * J0 + J1 * J1 + J2 * J2
         # |J| at rounding: every s is the same motion; keep it
-        ok = ops.select(live, JJ > 1e-28, False)
-        step = ops.select(ok, -_dot(J, rv) / ops.select(ok, JJ, 1.0), 0.0)
-        step = ops.select(step > _MAX_STEP, _MAX_STEP, ops.select(step < -_MAX_STEP, -_MAX_STEP, step))
+        ok = select(live, JJ > 1e-28, False)
+        step = select(ok, -(J0 * rv0 + J1 * rv1 + J2 * rv2) / select(ok, JJ, 1.0), 0.0)
+        step = select(step > _MAX_STEP, _MAX_STEP, select(step < -_MAX_STEP, -_MAX_STEP, step))
         s = s + step
-        r, x, y, f, Ey = _residual(d, xp, e, W0, s, ops)
+        r, x, y, f, Ex, Ey = _residual(d, xp, e, W0, s, ops)
         rr2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
-        small = ops.fabs(step) <= 1e-9 * (1.0 + ops.fabs(s))
-        stalled = ops.select(small, rr2 >= rr, False)
-        live = ops.select(
-            live, ops.select(stalled, False, ops.fabs(step) > 1e-13 * (1.0 + ops.fabs(s))), False
-        )
+        astep = fabs(step)
+        tol = 1.0 + fabs(s)
+        stalled = select(astep <= 1e-9 * tol, rr2 >= rr, False)
+        live = select(live, select(stalled, False, astep > 1e-13 * tol), False)
     return s, ops.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]), r[3] < 0.0, f, Ey
+
+
+def _start(d, sn, e, xp, W0, nw, solved, ops):
+    """The start of the Gauss-Newton iteration: ``s`` of the third-order model of the attitude
+    condition (0 where the model does not hold).
+
+    With ``x = xp + s e``, ``y = W0 - x``, the rotation vector of ``exp(x/2) exp(y/2)`` is
+    (Baker-Campbell-Hausdorff) ``W0 + x x W0 / 2 + (2x - W0) x (x x W0) / 12 + O(|W|^4)``;
+    matching it to ``Z = 2 theta e`` (``d``'s) is a quadratic ``F0 + s F1 + s^2 F2 = 0``
+    in ``s``, solved by least squares and one Newton step. Its error in ``s`` is
+    ~|W|^2 relative (3e-5 at 0.013 rad per step), so the iteration then converges in
+    one step where it took two from ``s = 0``. Used where the rates are small
+    (``|W0| + |W1| < 1`` rad), the model's ``s`` is well conditioned and no larger than
+    the rates; elsewhere (and for constant spin, where every ``s`` is the same motion)
+    the smallest split ``s = 0``.
+    """
+    select = ops.select
+    e0, e1, e2 = e
+    w0, w1, w2 = W0
+    z = 2.0 * ops.atan2(sn, d[3])
+    # P = xp x W0, Q = e x W0, U = 2 xp - W0
+    P0, P1, P2 = xp[1] * w2 - xp[2] * w1, xp[2] * w0 - xp[0] * w2, xp[0] * w1 - xp[1] * w0
+    Q0, Q1, Q2 = e1 * w2 - e2 * w1, e2 * w0 - e0 * w2, e0 * w1 - e1 * w0
+    U0, U1, U2 = 2.0 * xp[0] - w0, 2.0 * xp[1] - w1, 2.0 * xp[2] - w2
+    # F0 = W0 - Z + P/2 + U x P / 12
+    a0 = w0 - z * e0 + 0.5 * P0 + (U1 * P2 - U2 * P1) / 12.0
+    a1 = w1 - z * e1 + 0.5 * P1 + (U2 * P0 - U0 * P2) / 12.0
+    a2 = w2 - z * e2 + 0.5 * P2 + (U0 * P1 - U1 * P0) / 12.0
+    # F1 = Q/2 + (U x Q + 2 e x P) / 12
+    b0 = 0.5 * Q0 + ((U1 * Q2 - U2 * Q1) + 2.0 * (e1 * P2 - e2 * P1)) / 12.0
+    b1 = 0.5 * Q1 + ((U2 * Q0 - U0 * Q2) + 2.0 * (e2 * P0 - e0 * P2)) / 12.0
+    b2 = 0.5 * Q2 + ((U0 * Q1 - U1 * Q0) + 2.0 * (e0 * P1 - e1 * P0)) / 12.0
+    # F2 = e x Q / 6
+    c0, c1, c2 = (e1 * Q2 - e2 * Q1) / 6.0, (e2 * Q0 - e0 * Q2) / 6.0, (e0 * Q1 - e1 * Q0) / 6.0
+    bb = b0 * b0 + b1 * b1 + b2 * b2
+    nw2 = nw * nw
+    ok = select(solved, select(nw < 1.0, bb > 1e-16 * nw2 * nw2, False), False)
+    s = -(a0 * b0 + a1 * b1 + a2 * b2) / select(ok, bb, 1.0)
+    # one Newton step on the quadratic
+    g0, g1, g2 = a0 + s * (b0 + s * c0), a1 + s * (b1 + s * c1), a2 + s * (b2 + s * c2)
+    h0, h1, h2 = b0 + 2.0 * s * c0, b1 + 2.0 * s * c1, b2 + 2.0 * s * c2
+    hh = h0 * h0 + h1 * h1 + h2 * h2
+    ok = select(ok, hh > 0.25 * bb, False)
+    s = s - (g0 * h0 + g1 * h1 + g2 * h2) / select(ok, hh, 1.0)
+    ok = select(ok, ops.fabs(s) <= nw, False)
+    return select(ok, s, 0.0)
 
 
 def _split(xp, e, W0, s, ops):
@@ -252,19 +321,26 @@ def _solve(d, W0, W1, ops=FloatOps):
     inv = 1.0 / ops.select(solved, sn, 1.0)
     e = (vx * inv, vy * inv, vz * inv)
     cot = c * inv  # cot(theta), theta the half angle of d
+    select = ops.select
     Dl = (W0[0] - W1[0], W0[1] - W1[1], W0[2] - W1[2])
-    de = _dot(e, Dl)
+    de = e[0] * Dl[0] + e[1] * Dl[1] + e[2] * Dl[2]
     Dp = (Dl[0] - de * e[0], Dl[1] - de * e[1], Dl[2] - de * e[2])
     ex = _cross(e, Dp)
-    xp = tuple(ops.select(solved, 0.5 * Dp[k] - 0.5 * cot * ex[k], 0.0) for k in range(3))
+    hc = 0.5 * cot
+    xp = (
+        select(solved, 0.5 * Dp[0] - hc * ex[0], 0.0),
+        select(solved, 0.5 * Dp[1] - hc * ex[1], 0.0),
+        select(solved, 0.5 * Dp[2] - hc * ex[2], 0.0),
+    )
     zero = 0.0 * sn
-    s, res, flip, f, Ey = _gauss_newton(d, xp, e, W0, zero, ops)
+    sqrt = ops.sqrt
+    n0 = sqrt(W0[0] * W0[0] + W0[1] * W0[1] + W0[2] * W0[2])
+    n1 = sqrt(W1[0] * W1[0] + W1[1] * W1[1] + W1[2] * W1[2])
+    s, res, flip, f, Ey = _gauss_newton(d, xp, e, W0, _start(d, sn, e, xp, W0, n0 + n1, solved, ops), ops)
     # f and Ey stay those of the final s unless a branch below changes s
-    fresh = not ops.any(ops.select(solved, False, True))
+    fresh = not ops.any(select(solved, False, True))
     # an exact root elsewhere needs data of the base's form: the rate change normal to e
     # and rates of one norm (both to rounding); only then restart
-    n0 = _norm(W0, ops)
-    n1 = _norm(W1, ops)
     form = ops.fabs(de) + ops.fabs(n0 - n1) <= 1e-9 * (n0 + n1)
     need = ops.select(solved, ops.select(form, res > RESTART, False), False)
     if ops.any(need):
@@ -307,16 +383,22 @@ def _solve(d, W0, W1, ops=FloatOps):
     # a split far larger than the rates (x and y nearly cancelling) is what noise, or motion
     # off the base's form, makes of the split's weak observability at small steps
     # (|J| ~ |W|^2/12): not a motion; the smallest reference rate (s = 0) is kept instead
-    big = _split(xp, e, W0, s, ops) > SPLIT_MAX * (n0 + n1)
-    if ops.any(big):
-        r0 = _residual(d, xp, e, W0, zero, ops)[0]
-        fresh = False
-        s = ops.select(big, 0.0, s)
-        res = ops.select(big, ops.sqrt(r0[0] * r0[0] + r0[1] * r0[1] + r0[2] * r0[2]), res)
-        flip = ops.select(big, r0[3] < 0.0, flip)
-    s = ops.select(solved, s, 0.0)
     x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
     y = (W0[0] - x[0], W0[1] - x[1], W0[2] - x[2])
+    big = sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2]) + sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]) > (
+        SPLIT_MAX * (n0 + n1)
+    )
+    unsolved = ops.any(select(solved, False, True))
+    if ops.any(big) or unsolved:
+        if ops.any(big):
+            r0 = _residual(d, xp, e, W0, zero, ops)[0]
+            fresh = False
+            s = select(big, 0.0, s)
+            res = select(big, sqrt(r0[0] * r0[0] + r0[1] * r0[1] + r0[2] * r0[2]), res)
+            flip = select(big, r0[3] < 0.0, flip)
+        s = select(solved, s, 0.0)
+        x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
+        y = (W0[0] - x[0], W0[1] - x[1], W0[2] - x[2])
     if not fresh:
         Ey = _exph(y, ops)
         f = S.qmul(_exph(x, ops), Ey)
@@ -354,11 +436,21 @@ def residual_nodes(A, x, y, u, q, W, ops=ArrayOps):
 
 def residual_at(f, v, A, q, W):
     """:func:`residual_nodes` at one node from the base there: ``f = exp(u x/2) exp(u y/2)``
-    and its scaled body rate ``v`` (plain arithmetic: either backend)."""
-    r = S.qmul(S.qconj(f), S.qmul(S.qconj(A), q))
-    a = S.qmul(r, (W[0], W[1], W[2], 0.0))
-    b = S.qmul((v[0], v[1], v[2], 0.0), r)
-    return r, (0.5 * (a[0] - b[0]), 0.5 * (a[1] - b[1]), 0.5 * (a[2] - b[2]), 0.5 * (a[3] - b[3]))
+    (None: 1, the base at ``u = 0``) and its scaled body rate ``v`` (plain arithmetic: either
+    backend)."""
+    r = S.qmul(S.qconj(A), q)
+    if f is not None:
+        r = S.qmul(S.qconj(f), r)
+    # 1/2 (r [W, 0] - [v, 0] r) = 1/2 [r_w (W - v) + r_v x (W + v), r_v . (v - W)]
+    rx, ry, rz, rw = r
+    m0, m1, m2 = W[0] - v[0], W[1] - v[1], W[2] - v[2]
+    p0, p1, p2 = W[0] + v[0], W[1] + v[1], W[2] + v[2]
+    return r, (
+        0.5 * (rw * m0 + (ry * p2 - rz * p1)),
+        0.5 * (rw * m1 + (rz * p0 - rx * p2)),
+        0.5 * (rw * m2 + (rx * p1 - ry * p0)),
+        -0.5 * (rx * m0 + ry * m1 + rz * m2),
+    )
 
 
 def form_constants(A, x, y, ops=ArrayOps):
@@ -578,18 +670,19 @@ def _choose(d, W0, W1, phi, ops=FloatOps):
     scaled body rate ``v1``."""
     x, y, res, flip, solved, f, Ey = _solve(d, W0, W1, ops)
     v1 = _end_rate(x, y, Ey)
-    miss_two = _norm((v1[0] - W1[0], v1[1] - W1[1], v1[2] - W1[2]), ops)
-    miss_mean = 0.5 * (
-        _norm((W0[0] - phi[0], W0[1] - phi[1], W0[2] - phi[2]), ops)
-        + _norm((W1[0] - phi[0], W1[1] - phi[1], W1[2] - phi[2]), ops)
-    )
+    sqrt, select = ops.sqrt, ops.select
+    a0, a1, a2 = v1[0] - W1[0], v1[1] - W1[1], v1[2] - W1[2]
+    miss_two = sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    a0, a1, a2 = W0[0] - phi[0], W0[1] - phi[1], W0[2] - phi[2]
+    b0, b1, b2 = W1[0] - phi[0], W1[1] - phi[1], W1[2] - phi[2]
+    miss_mean = 0.5 * (sqrt(a0 * a0 + a1 * a1 + a2 * a2) + sqrt(b0 * b0 + b1 * b1 + b2 * b2))
     # a base that reaches -d overrules the chain's sign only when it is close to the data
-    trusted = ops.select(flip, res < FLIP_TRUST, True)
-    two = ops.select(solved, ops.select(trusted, miss_two <= REFUTE * miss_mean, False), False)
+    trusted = select(flip, res < FLIP_TRUST, True)
+    two = select(solved, select(trusted, miss_two <= REFUTE * miss_mean, False), False)
     # the mean rotation itself is refuted where it misses the rates by more than MEAN_MISS_MAX
     # (its axis is that of a near-whole-turn d, not the motion's): the verbatim form there
-    verb = ops.select(two, False, miss_mean > MEAN_MISS_MAX)
-    if ops.any(ops.select(two, False, True)):
+    verb = select(two, False, miss_mean > MEAN_MISS_MAX)
+    if ops.any(select(two, False, True)):
         # the fallbacks: y = 0, so f = exp(x/2) and v1 = x
         xm = tuple(ops.select(verb, 0.0, phi[k]) for k in range(3))
         fm = _exph(xm, ops)
