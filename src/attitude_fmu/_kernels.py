@@ -29,6 +29,7 @@ import hashlib
 import math
 import os
 import platform
+import shlex
 import shutil
 import subprocess
 import sys
@@ -328,8 +329,15 @@ def _cache_dir():
 
 
 def _compiler():
-    cc = os.environ.get("CC") or (sysconfig.get_config_var("CC") or "cc").split()[0]
-    return shutil.which(cc) or shutil.which("cc") or shutil.which("gcc")
+    """The C compiler's command (``$CC``, else the one Python was built with, else ``cc``/``gcc``)
+    as a list, or None."""
+    cmd = shlex.split(os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc")
+    exe = shutil.which(cmd[0]) if cmd else None
+    if exe is None:
+        exe, cmd = shutil.which("cc") or shutil.which("gcc"), []
+        if exe is None:
+            return None
+    return [exe, *cmd[1:]]
 
 
 def available():
@@ -356,12 +364,12 @@ def _load(src):
                 out = os.path.join(tmp, "k.so")
                 with open(c, "w") as f:
                     f.write(src)
-                cmd = [cc, "-O2", "-shared", "-fPIC", "-ffp-contract=off", "-fno-math-errno"]
+                cmd = [*cc, "-O2", "-shared", "-fPIC", "-ffp-contract=off", "-fno-math-errno"]
                 r = subprocess.run([*cmd, "-o", out, c, "-lm"], capture_output=True, text=True)
                 if r.returncode != 0:
                     _BROKEN = True
                     warnings.warn(
-                        f"attitude_fmu: the C compiler {cc} failed on a kernel "
+                        f"attitude_fmu: the C compiler {' '.join(cc)} failed on a kernel "
                         f"({r.stderr.strip()[:300]}); batch evaluation stays on numpy "
                         "(the same results, about half the speed). Set ATTITUDE_FMU_NO_CC=1 "
                         "to skip the attempt.",
