@@ -121,7 +121,12 @@ def two_sided_interval(qa, qb, phi, T, wa, wb, ops):
     select = ops.select
     sg = select(flip, -1.0, 1.0)
     qb = (sg * qb[0], sg * qb[1], sg * qb[2], sg * qb[3])
-    A = (select(verb, 0.0, qa[0]), select(verb, 0.0, qa[1]), select(verb, 0.0, qa[2]), select(verb, 1.0, qa[3]))
+    A = (
+        select(verb, 0.0, qa[0]),
+        select(verb, 0.0, qa[1]),
+        select(verb, 0.0, qa[2]),
+        select(verb, 1.0, qa[3]),
+    )
     # at u = 0 the base is 1 (None) and its rate x + y; at u = 1 the solver's
     r0, d0 = TS.residual_at(None, (x[0] + y[0], x[1] + y[1], x[2] + y[2]), A, qa, W0)
     r1, d1 = TS.residual_at(f1, v1, A, qb, W1)

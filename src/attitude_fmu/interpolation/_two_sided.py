@@ -23,8 +23,9 @@ the exact derivative, on the vector part of ``exp(y/2)* exp(x/2)* d`` (a
 zero-residual problem for motion of the base's form, so the iteration
 converges quadratically to rounding), started from the ``s`` of a third-order
 model of the condition where the rates are small (:func:`_start`; one or two
-steps then reach rounding) and from ``s = 0`` (the smallest ``a``) elsewhere. The residual is close to periodic in ``s`` for large ``s`` (period
-~ 2 pi), so when the first root leaves a large residual on data of the
+steps then reach rounding) and from ``s = 0`` (the smallest ``a``)
+elsewhere. The residual is close to periodic in ``s`` for large ``s``
+(period ~ 2 pi), so when the first root leaves a large residual on data of the
 base's form (rate change normal to ``e``, rates of one norm) the iteration
 is restarted a few half-periods away and the smallest exact root is kept;
 off that form and beyond the pi/T rule, a root one or two half-periods away
