@@ -78,7 +78,7 @@ def build_segment(method, t, q, w, i, *, degree=None, **options):
 
 
 #: ``(method, degree, rates) -> (builder, degree, before, after)`` of the calls so far.
-_PLANS = {}
+_PLANS: dict[tuple, tuple] = {}
 
 
 def _plan(method, degree, rates):
