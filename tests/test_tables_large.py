@@ -189,6 +189,85 @@ def test_aem_error_deep_in_a_block_names_its_line(tmp_path, engine, damage, mess
         read_table(bad)
 
 
+def _csv_lines(path):
+    text = path.read_text()
+    head, body = text.split("\nt,", 1)
+    header, body = body.split("\n", 1)
+    return head + "\nt," + header + "\n", body.splitlines()
+
+
+@pytest.mark.parametrize("block", [1 << 10, 1 << 12, 3 << 13])
+@pytest.mark.parametrize("variant", ["plain", "no final newline", "crlf", "segments and a column"])
+def test_csv_read_in_many_blocks_is_the_same(tmp_path, engine, block, variant, monkeypatch):
+    """Blocks of any size (lines cut at every place) give the table read in one block."""
+    from attitude_fmu.tables import _text
+
+    tab = coning_table(4_000, dt=0.21)
+    if variant == "segments and a column":
+        half = len(tab) // 2
+        parts = [tab.t[:half], tab.t[half:]]
+        tab = AttitudeTable(
+            tab.t,
+            tab.q,
+            tab.w,
+            epoch=tab.epoch,
+            segments=[
+                AttitudeTable(t, tab.q[k : k + len(t)], tab.w[k : k + len(t)], columns={"gain": t * 3.0})
+                for t, k in zip(parts, [0, half])
+            ],
+            columns={"gain": tab.t * 3.0},
+        )
+    p = write_table(tab, tmp_path / "a.csv")
+    if variant == "no final newline":
+        p.write_bytes(p.read_bytes().rstrip(b"\n"))
+    elif variant == "crlf":
+        p.write_bytes(p.read_bytes().replace(b"\n", b"\r\n"))
+    whole = read_table(p)
+    monkeypatch.setattr(_text, "BLOCK", block)
+    _no_line_by_line(monkeypatch)
+    if engine == "pyarrow":  # and not numpy's, after a refusal by pyarrow
+        from attitude_fmu.tables import csv
+
+        monkeypatch.setattr(csv, "_columns_numpy", lambda *a: pytest.fail("pyarrow refused the blocks"))
+    back = read_table(p)
+    check_round_trip(tab, back, "csv")
+    assert_array_equal(back.q, whole.q)
+    assert len(back.segments) == len(tab.segments)
+    for a, b in zip(back.segments, whole.segments):
+        assert_array_equal(a.t, b.t)
+        assert_array_equal(a.q, b.q)
+        assert a.columns.keys() == b.columns.keys()
+        for k in a.columns:
+            assert_array_equal(a.columns[k], b.columns[k])
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda ln: ln.rsplit(",", 1)[0], "expected 8 columns"),
+        (lambda ln: "nan" + ln[ln.index(",") :], "expected a finite number"),
+        (lambda ln: "0.5" + ln[ln.index(",") :], "earlier than the previous sample"),
+        (lambda ln: ",".join(c if k != 4 else "0.5" for k, c in enumerate(ln.split(","))), "bad quaternion"),
+        (lambda ln: ",".join(c if k != 6 else "inf" for k, c in enumerate(ln.split(","))), "finite number"),
+        (lambda ln: ",".join(c if k != 2 else "x" for k, c in enumerate(ln.split(","))), "expected a number"),
+    ],
+)
+def test_csv_error_deep_in_a_block_names_its_line(tmp_path, engine, damage, message, monkeypatch):
+    """A bad row in a late block, parsed while others are: the line-by-line reader names it."""
+    from attitude_fmu.tables import _text
+
+    monkeypatch.setattr(_text, "BLOCK", 1 << 14)  # blocks of ~100 rows
+    tab = coning_table(3_000)
+    head, body = _csv_lines(write_table(tab, tmp_path / "a.csv"))
+    row = 2_345  # in the 22nd block
+    body[row] = damage(body[row])
+    bad = tmp_path / "bad.csv"
+    bad.write_text(head + "\n".join(body) + "\n")
+    line = head.count("\n") + row + 1
+    with pytest.raises(ValueError, match=f"line {line}: .*{re.escape(message)}"):
+        read_table(bad)
+
+
 def test_random_times_round_trip_through_aem_epochs(tmp_path, engine):
     """Times of every magnitude (1e-9 .. 1e8 s, leap seconds crossed) come back bit for bit."""
     g = np.random.default_rng(7)

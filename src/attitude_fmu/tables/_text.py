@@ -116,6 +116,68 @@ def blocks(f, path, first_line, numbered=True):
             lineno += block.count(b"\n")
 
 
+def count_lines(f) -> int:
+    """Lines from the position of binary file ``f`` to its end (a last line without newline counts).
+
+    ``f`` is left where it was. One buffer of :data:`BLOCK` bytes is read
+    into and counted by numpy (no bytes object per block).
+    """
+    start = f.tell()
+    buf = bytearray(BLOCK)
+    a = np.frombuffer(buf, np.uint8)
+    eq = np.empty(len(buf), bool)
+    n = 0
+    last = 10
+    while True:
+        got = f.readinto(buf)
+        if not got:
+            break
+        n += int(np.count_nonzero(np.equal(a[:got], 10, out=eq[:got])))
+        last = int(a[got - 1])
+    del a
+    f.seek(start)
+    return n + (last != 10)
+
+
+def line_blocks(f, buffers=2):
+    """Blocks of whole lines of the rest of binary file ``f``, as memoryviews of reused buffers.
+
+    Each block holds about :data:`BLOCK` bytes and ends at a line end (the
+    last may lack its newline). ``buffers`` buffers are filled in turn: a
+    block stays valid until ``buffers - 1`` more have been taken. A line
+    over :data:`MAX_LINE` bytes is ``Irregular``.
+    """
+    size = BLOCK
+    bufs = [bytearray(size + MAX_LINE) for _ in range(buffers)]
+    k = 0
+    carry = b""
+    eof = False
+    while not eof:
+        buf = bufs[k % buffers]
+        k += 1
+        view = memoryview(buf)
+        end = len(carry)
+        view[:end] = carry
+        while True:
+            got = f.readinto(view[end : end + size])
+            if not got:
+                eof, cut = True, end
+                break
+            last = buf.rfind(b"\n", end, end + got)  # the carry holds no line end
+            end += got
+            if last >= 0:
+                cut = last + 1
+                break
+            if end > MAX_LINE:
+                raise Irregular
+        if cut == 0:
+            return
+        carry = bytes(view[cut:end])
+        if len(carry) > MAX_LINE:
+            raise Irregular
+        yield view[:cut]
+
+
 def parse_block(block: bytes, ncol: int, sep: bytes) -> np.ndarray:
     """Numbers of a block of regular lines, shape (rows, ncol); ``Irregular`` otherwise.
 

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 import re
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -17,8 +19,10 @@ from ._text import (
     Irregular,
     arrow_float64,
     blocks,
+    count_lines,
     decode,
     format_floats,
+    line_blocks,
     parse_block,
     pyarrow_csv,
     quote,
@@ -249,14 +253,14 @@ def _read_fast(f, path, pre, scalar_first):
     if not peek.strip():
         raise Irregular  # no rows, or a blank line first: the exact path says so
     lay = _Layout(path, pre.header, pre.header_line, len(peek.split(b",")))
-    n = _count_rows(f)  # first, so that the arrays are allocated once
+    n = count_lines(f)  # first, so that the arrays are allocated once
     dest = _Destination(n, lay, scalar_first)
     done = False
     if pacsv is not None:
-        done = _columns_pyarrow(pacsv, f, path, pre, lay, dest.cols)
+        done = _columns_pyarrow(pacsv, f, lay, dest)
     if not done:
         f.seek(first)
-        _columns_numpy(f, path, pre, lay, dest.cols)
+        _columns_numpy(f, path, pre, lay, dest)
     return _table_of(path, pre, lay, dest.cols, scalar_first, assembled=dest)
 
 
@@ -266,6 +270,8 @@ class _Destination:
     ``cols`` lists the file's columns in order, each a view of the array it
     belongs in (the quaternion columns are views of ``q``, in the order of
     ``scalar_first``), so that the parsers write every value once, in place.
+    The parsers :meth:`check` each block of rows once written (while it is
+    in cache, and while the next block is parsed).
     """
 
     def __init__(self, n, lay, scalar_first):
@@ -278,64 +284,95 @@ class _Destination:
             self.cols += [self.w[:, k] for k in range(3)]
         self.cols += [np.empty(n) for _ in range(lay.nnum, lay.ncol)]
 
+    def check(self, i, j):
+        """Rows ``i:j``: times and rates finite, quaternions normalized in place (as ``_unit``).
 
-#: Whether pyarrow's streaming reader parses ahead on threads (faster on several
-#: cores; its blocks in flight cost memory).
-_ARROW_THREADS = True
-
-
-def _count_rows(f):
-    """Lines from the position of ``f`` to its end (a last line without newline counts); f is rewound."""
-    start = f.tell()
-    n = 0
-    last = b"\n"
-    while True:
-        chunk = f.read(BLOCK)
-        if not chunk:
-            break
-        n += chunk.count(b"\n")
-        last = chunk[-1:]
-    f.seek(start)
-    return n + (last != b"\n")
+        ``Irregular`` for anything ``_table_of`` would refuse.
+        """
+        w = None if self.w is None else self.w[i:j]
+        if not (_finite(self.t[i:j]) and (w is None or _finite(w))):
+            raise Irregular
+        try:
+            _unit(self.q[i:j])
+        except ValueError:
+            raise Irregular from None
 
 
-def _columns_pyarrow(pacsv, f, path, pre, lay, out):
-    """Columns by pyarrow's CSV reader, a block of lines at a time into ``out``; False if it cannot.
+def _finite(a) -> bool:
+    """All of ``a`` finite: its sum is (else, as the sum may overflow, each value is checked)."""
+    return bool(np.isfinite(np.add.reduce(a, axis=None))) or bool(np.isfinite(a).all())
 
-    ``out`` lists one array (or view) per column, of the count of rows; each
-    block's table is dropped once copied, so that the memory taken is the
-    arrays plus one block. (pyarrow's streaming reader reads ahead of its
-    consumer without bound: the whole file, in its buffers.)
+
+#: Blocks pyarrow parses at once, one on each thread (and one more being copied):
+#: the memory taken is the arrays plus about 3 blocks of text and parsed
+#: values per thread.
+_ARROW_THREADS = max(
+    1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+)
+
+
+def _columns_pyarrow(pacsv, f, lay, dest):
+    """Columns by pyarrow's CSV reader into ``dest`` (a :class:`_Destination`); False if it cannot.
+
+    Blocks of lines are parsed on :data:`_ARROW_THREADS` threads (a block
+    each, while the previous is copied and checked); each block's table is
+    dropped once copied, so that the memory taken is the arrays plus a few
+    blocks. (pyarrow's streaming reader reads ahead of its consumer without
+    bound: the whole file, in its buffers; its whole-file reader holds the
+    whole file as text and as columns.)
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     import pyarrow as pa
 
     names = [f"c{i}" for i in range(lay.ncol)]
     opts = dict(
-        read_options=pacsv.ReadOptions(column_names=names, use_threads=_ARROW_THREADS),
+        read_options=pacsv.ReadOptions(
+            column_names=names, use_threads=False, block_size=BLOCK + MAX_LINE
+        ),
         parse_options=pacsv.ParseOptions(delimiter=",", ignore_empty_lines=False),
         convert_options=pacsv.ConvertOptions(
             column_types={c: pa.float64() for c in names}, quoted_strings_can_be_null=False
         ),
     )
+    out = dest.cols
     n = out[0].size
     i = 0
+    pending: deque = deque()
+
+    def take():
+        nonlocal i
+        tbl = pending.popleft().result()
+        j = i + tbl.num_rows
+        if j > n:
+            raise Irregular
+        for c in range(lay.ncol):
+            arrow_float64(tbl.column(c), out[c][i:j])
+        dest.check(i, j)
+        i = j
+
+    threads = _ARROW_THREADS
     try:
-        for _, block in blocks(f, path, pre.data_line, numbered=False):
-            tbl = pacsv.read_csv(pa.py_buffer(block), **opts)
-            j = i + tbl.num_rows
-            if j > n:
-                return False
-            for c in range(lay.ncol):
-                arrow_float64(tbl.column(c), out[c][i:j])
-            i = j
-            del tbl
+        with ThreadPoolExecutor(threads) as pool:
+            try:
+                # a block stays valid while it is parsed and until its table is copied
+                for block in line_blocks(f, buffers=threads + 1):
+                    pending.append(pool.submit(pacsv.read_csv, pa.py_buffer(block), **opts))
+                    if len(pending) >= threads:
+                        take()
+                while pending:
+                    take()
+            finally:
+                for fut in pending:
+                    fut.cancel()
     except (pa.ArrowInvalid, pa.ArrowException, ValueError, Irregular):
         return False  # the numpy path takes it (and names the line of any error)
     return i == n
 
 
-def _columns_numpy(f, path, pre, lay, out):
-    """Columns by numpy, a block at a time, into ``out`` (one array or view per column)."""
+def _columns_numpy(f, path, pre, lay, dest):
+    """Columns by numpy, a block at a time, into ``dest`` (a :class:`_Destination`)."""
+    out = dest.cols
     n = out[0].size
     i = 0
     for _, block in blocks(f, path, pre.data_line, numbered=False):
@@ -345,6 +382,7 @@ def _columns_numpy(f, path, pre, lay, out):
             raise Irregular
         for c in range(lay.ncol):
             out[c][i:j] = v[:, c]
+        dest.check(i, j)
         i = j
     if i != n:
         raise Irregular
@@ -353,8 +391,9 @@ def _columns_numpy(f, path, pre, lay, out):
 def _table_of(path, pre, lay, cols, scalar_first, assembled=None):
     """The table from checked-or-not columns; anything wrong is ``Irregular``.
 
-    ``assembled``: the :class:`_Destination` that ``cols`` are views of (else
-    the columns are copied into ``t``, ``q`` and ``w``).
+    ``assembled``: the :class:`_Destination` that ``cols`` are views of, its
+    rows checked and normalized (else the columns are copied into ``t``,
+    ``q`` and ``w``, and checked here).
     """
     n = cols[0].size
     if n == 0:
@@ -372,7 +411,7 @@ def _table_of(path, pre, lay, cols, scalar_first, assembled=None):
             w = np.empty((n, 3))
             for k in range(3):
                 w[:, k] = cols[5 + k]
-    if not (_all_finite(t) and _all_finite(q) and (w is None or _all_finite(w))):
+    if assembled is None and not (_all_finite(t) and _all_finite(q) and (w is None or _all_finite(w))):
         raise Irregular
     columns = {}
     for c in range(lay.nnum, lay.ncol):
@@ -392,7 +431,7 @@ def _table_of(path, pre, lay, cols, scalar_first, assembled=None):
         starts = np.array([0])
     bounds = list(starts) + [n]
     try:
-        qn = _unit(q)
+        qn = q if assembled is not None else _unit(q)
     except ValueError:
         raise Irregular from None
     segments = []
