@@ -113,7 +113,13 @@ def blocks(f, path, first_line, numbered=True):
         block, carry = data[:cut], data[cut:]
         yield (lineno if numbered else None), block
         if numbered:
-            lineno += block.count(b"\n")
+            lineno += newlines(block)
+
+
+def newlines(buf, start=0, end=None) -> int:
+    """``buf.count(b"\\n", start, end)``, by numpy (several times faster on a block)."""
+    a = np.frombuffer(buf, np.uint8)[start:end]
+    return int(np.count_nonzero(a == 10))
 
 
 def count_lines(f) -> int:

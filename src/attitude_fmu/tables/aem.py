@@ -20,6 +20,7 @@ from ._text import (
     arrow_float64,
     decode,
     format_floats,
+    newlines,
     parse_block,
     pyarrow_csv,
     quote,
@@ -630,7 +631,7 @@ def _data_section(f, path, seg, start_line, pos, sink=None):
                 continue
             block, carry = buf[:cut], buf[cut:]
         if block:
-            nlines = block.count(b"\n") + (0 if block.endswith(b"\n") else 1)
+            nlines = newlines(block) + (0 if block.endswith(b"\n") else 1)
             _data_block(path, block, lineno, ncol, utc, data, seg, start_line, nlines)
             lineno += nlines
             if sink is not None and data.n:
@@ -675,10 +676,10 @@ def _count_section(f):
         buf = carry + chunk
         stop = _find_stop(buf)
         if stop is not None:
-            n += buf.count(b"\n", 0, stop[0])
+            n += newlines(buf, 0, stop[0])
             break
         cut = buf.rfind(b"\n") + 1
-        n += buf.count(b"\n", 0, cut)
+        n += newlines(buf, 0, cut)
         carry = buf[cut:]
     f.seek(start)
     return max(n, 1)
@@ -823,7 +824,7 @@ def _pyarrow_data(pacsv, block, ncol, nlines=None):
     except (pa.ArrowException, ValueError):
         return None
     n = tbl.num_rows
-    if n != (block.count(b"\n") if nlines is None else nlines):
+    if n != (newlines(block) if nlines is None else nlines):
         return None
     vals = np.empty((n, ncol))
     try:
