@@ -6,6 +6,7 @@ import csv
 import io
 import os
 import re
+import threading
 from collections import deque
 from pathlib import Path
 
@@ -253,13 +254,19 @@ def _read_fast(f, path, pre, scalar_first):
     if not peek.strip():
         raise Irregular  # no rows, or a blank line first: the exact path says so
     lay = _Layout(path, pre.header, pre.header_line, len(peek.split(b",")))
-    n = count_lines(f)  # first, so that the arrays are allocated once
-    dest = _Destination(n, lay, scalar_first)
-    done = False
+
+    def destination():
+        """The arrays, of the count of rows (counted first, so that they are allocated once)."""
+        with open(path, "rb") as g:
+            g.seek(first)
+            return _Destination(count_lines(g), lay, scalar_first)
+
+    done, dest = False, None
     if pacsv is not None:
-        done = _columns_pyarrow(pacsv, f, lay, dest)
+        done, dest = _columns_pyarrow(pacsv, f, lay, destination)
     if not done:
         f.seek(first)
+        dest = dest or destination()
         _columns_numpy(f, path, pre, lay, dest)
     return _table_of(path, pre, lay, dest.cols, scalar_first, assembled=dest)
 
@@ -311,18 +318,17 @@ _ARROW_THREADS = max(
 )
 
 
-def _columns_pyarrow(pacsv, f, lay, dest):
-    """Columns by pyarrow's CSV reader into ``dest`` (a :class:`_Destination`); False if it cannot.
+def _columns_pyarrow(pacsv, f, lay, destination):
+    """Columns by pyarrow's CSV reader: (True, the :class:`_Destination`), or (False, it or None).
 
     Blocks of lines are parsed on :data:`_ARROW_THREADS` threads (a block
-    each, while the previous is copied and checked); each block's table is
+    each, while the previous is copied and checked, and, at the start, while
+    the rows are counted for ``destination()``); each block's table is
     dropped once copied, so that the memory taken is the arrays plus a few
     blocks. (pyarrow's streaming reader reads ahead of its consumer without
     bound: the whole file, in its buffers; its whole-file reader holds the
     whole file as text and as columns.)
     """
-    from concurrent.futures import ThreadPoolExecutor
-
     import pyarrow as pa
 
     names = [f"c{i}" for i in range(lay.ncol)]
@@ -335,39 +341,66 @@ def _columns_pyarrow(pacsv, f, lay, dest):
             column_types={c: pa.float64() for c in names}, quoted_strings_can_be_null=False
         ),
     )
-    out = dest.cols
-    n = out[0].size
+    dest = None
     i = 0
     pending: deque = deque()
 
     def take():
-        nonlocal i
-        tbl = pending.popleft().result()
+        nonlocal i, dest
+        if dest is None:
+            dest = destination()
+        tbl = pending.popleft().get()
         j = i + tbl.num_rows
-        if j > n:
+        if j > len(dest.t):
             raise Irregular
         for c in range(lay.ncol):
-            arrow_float64(tbl.column(c), out[c][i:j])
+            arrow_float64(tbl.column(c), dest.cols[c][i:j])
         dest.check(i, j)
         i = j
 
     threads = _ARROW_THREADS
     try:
-        with ThreadPoolExecutor(threads) as pool:
-            try:
-                # a block stays valid while it is parsed and until its table is copied
-                for block in line_blocks(f, buffers=threads + 1):
-                    pending.append(pool.submit(pacsv.read_csv, pa.py_buffer(block), **opts))
-                    if len(pending) >= threads:
-                        take()
-                while pending:
-                    take()
-            finally:
-                for fut in pending:
-                    fut.cancel()
+        # a block stays valid while it is parsed and until its table is copied
+        for block in line_blocks(f, buffers=threads + 1):
+            if len(pending) == threads:
+                take()
+            pending.append(_Job(pacsv.read_csv, pa.py_buffer(block), **opts))
+            if dest is None and len(pending) == threads:
+                dest = destination()  # while the first blocks are parsed
+        while pending:
+            take()
     except (pa.ArrowInvalid, pa.ArrowException, ValueError, Irregular):
-        return False  # the numpy path takes it (and names the line of any error)
-    return i == n
+        return False, dest  # the numpy path takes it (and names the line of any error)
+    finally:
+        for job in pending:
+            job.join()
+    if dest is None:
+        dest = destination()  # no rows (the numpy path says so)
+    return i == len(dest.t), dest
+
+
+class _Job(threading.Thread):
+    """``fn(*args, **kw)`` on a thread of its own; :meth:`get` waits and returns it (or raises)."""
+
+    def __init__(self, fn, *args, **kw):
+        super().__init__(daemon=True)
+        self._call = (fn, args, kw)
+        self._result = self._error = None
+        self.start()
+
+    def run(self):
+        fn, args, kw = self._call
+        self._call = None  # the arguments go with the call
+        try:
+            self._result = fn(*args, **kw)
+        except BaseException as exc:  # handed to get()
+            self._error = exc
+
+    def get(self):
+        self.join()
+        if self._error is not None:
+            raise self._error
+        return self._result
 
 
 def _columns_numpy(f, path, pre, lay, dest):
