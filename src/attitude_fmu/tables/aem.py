@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime as _dt
 import re
 import warnings
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +27,7 @@ from ._text import (
     quote,
     text_lines,
 )
-from .csv import _ROWS, _all_finite, _check_rows, _unit
+from .csv import _ARROW_THREADS, _ROWS, _all_finite, _check_rows, _Job, _unit
 
 _HEADER_KEYS = {"CCSDS_AEM_VERS", "CLASSIFICATION", "CREATION_DATE", "ORIGINATOR", "MESSAGE_ID"}
 _META_KEYS = {
@@ -605,62 +606,91 @@ def _data_section(f, path, seg, start_line, pos, sink=None):
     lineno = start_line + 1  # of the next line to read
     carry = b""
     offset = f.tell()
-    while True:
-        chunk = f.read(BLOCK)
-        buf = carry + chunk if carry else chunk
-        if not chunk and not buf:
-            _fail(
-                path,
-                lineno,
-                f"expected DATA_STOP to close the data block opened at line "
-                f"{start_line} before the end of the file.",
-            )
-        stop = _find_stop(buf)
-        if stop is not None:
-            block, rest_at = buf[: stop[0]], stop[1]
+    # blocks parsed on threads (a block each, in the order of the file), taken in order
+    pending: deque = deque()
+    threads = _ARROW_THREADS
+
+    def take():
+        nonlocal data
+        job, block, first = pending.popleft()
+        try:
+            sec, atto, vals, exact = job.get()
+        except Irregular:
+            _parse_data_lines(path, block, first, ncol, utc, data, seg, start_line)
         else:
-            cut = buf.rfind(b"\n") + 1 if chunk else len(buf)
-            if cut == 0:
-                if len(buf) > MAX_LINE:
-                    raise ValueError(
-                        f"{path}, line {lineno}: the line is longer than {MAX_LINE} "
-                        f"bytes; expected a data line (it starts {quote(buf[:80])})."
-                    )
-                carry = buf
-                offset += len(chunk)
-                continue
-            block, carry = buf[:cut], buf[cut:]
-        if block:
-            nlines = newlines(block) + (0 if block.endswith(b"\n") else 1)
-            _data_block(path, block, lineno, ncol, utc, data, seg, start_line, nlines)
-            lineno += nlines
-            if sink is not None and data.n:
-                data.finish(ncol)
-                total = getattr(sink, "total", 0) + data.n
-                sink(data)
-                sink.total = total
-                data = _Data()
-        if stop is not None:
-            # continue line by line after the DATA_STOP line
-            consumed = len(buf) - len(chunk)  # bytes of buf that came before this chunk
-            f.seek(offset + rest_at - consumed)
-            pos["lineno"] = lineno  # the DATA_STOP line
-            if (data.n if sink is None else getattr(sink, "total", 0)) == 0:
+            data.add(sec, atto, vals, first, exact)
+        if sink is not None and data.n:
+            data.finish(ncol)
+            total = getattr(sink, "total", 0) + data.n
+            sink(data)
+            sink.total = total
+            data = _Data()
+
+    def drain():
+        while pending:
+            take()
+
+    try:
+        while True:
+            chunk = f.read(BLOCK)
+            buf = carry + chunk if carry else chunk
+            if not chunk and not buf:
+                drain()
                 _fail(
                     path,
                     lineno,
-                    f"the data block opened at line {start_line} has no data lines; expected at least one.",
+                    f"expected DATA_STOP to close the data block opened at line "
+                    f"{start_line} before the end of the file.",
                 )
-            data.finish(ncol)
-            return data
-        if not chunk:
-            _fail(
-                path,
-                lineno,
-                f"expected DATA_STOP to close the data block opened at line "
-                f"{start_line} before the end of the file.",
-            )
-        offset += len(chunk)
+            stop = _find_stop(buf)
+            if stop is not None:
+                block, rest_at = buf[: stop[0]], stop[1]
+            else:
+                cut = buf.rfind(b"\n") + 1 if chunk else len(buf)
+                if cut == 0:
+                    if len(buf) > MAX_LINE:
+                        drain()
+                        raise ValueError(
+                            f"{path}, line {lineno}: the line is longer than {MAX_LINE} "
+                            f"bytes; expected a data line (it starts {quote(buf[:80])})."
+                        )
+                    carry = buf
+                    offset += len(chunk)
+                    continue
+                block, carry = buf[:cut], buf[cut:]
+            if block:
+                nlines = newlines(block) + (0 if block.endswith(b"\n") else 1)
+                if len(pending) == threads:
+                    take()
+                pending.append((_Job(_parse_data_fast, block, ncol, utc, nlines), block, lineno))
+                lineno += nlines
+            if stop is not None:
+                drain()
+                # continue line by line after the DATA_STOP line
+                consumed = len(buf) - len(chunk)  # bytes of buf that came before this chunk
+                f.seek(offset + rest_at - consumed)
+                pos["lineno"] = lineno  # the DATA_STOP line
+                if (data.n if sink is None else getattr(sink, "total", 0)) == 0:
+                    _fail(
+                        path,
+                        lineno,
+                        f"the data block opened at line {start_line} has no data lines; "
+                        "expected at least one.",
+                    )
+                data.finish(ncol)
+                return data
+            if not chunk:
+                drain()
+                _fail(
+                    path,
+                    lineno,
+                    f"expected DATA_STOP to close the data block opened at line "
+                    f"{start_line} before the end of the file.",
+                )
+            offset += len(chunk)
+    finally:
+        for job, _, _ in pending:
+            job.join()
 
 
 def _count_section(f):
@@ -704,16 +734,6 @@ def _find_stop(buf):
 
 #: The bytes of regular data lines (any other: a keyword, a COMMENT, a word).
 _DATA_BYTES = b"0123456789+-.:TeE \n"
-
-
-def _data_block(path, block, first_line, ncol, utc, data, seg, start_line, nlines=None):
-    """Parse a block of whole data lines into ``data``: vectorized, else line by line."""
-    try:
-        sec, atto, vals, exact = _parse_data_fast(block, ncol, utc, nlines)
-    except Irregular:
-        _parse_data_lines(path, block, first_line, ncol, utc, data, seg, start_line)
-        return
-    data.add(sec, atto, vals, first_line, exact)
 
 
 def _parse_data_fast(block, ncol, utc, nlines=None):
