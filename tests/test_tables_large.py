@@ -176,7 +176,7 @@ def test_aem_whitespace_takes_the_columnar_path(tmp_path, engine, spacing, monke
 def test_aem_error_deep_in_a_block_names_its_line(tmp_path, engine, damage, message):
     tab = coning_table(70_000)
     head, body, tail = _aem_lines(write_table(tab, tmp_path / "a.aem"))
-    row = 61_234  # in the second 4 MiB block
+    row = 61_234  # in a late block
     body[row] = damage(body[row])
     bad = tmp_path / "bad.aem"
     bad.write_text(head + "\n".join(body) + "\n" + tail)

@@ -27,7 +27,7 @@ from ._text import (
     quote,
     text_lines,
 )
-from .csv import _ARROW_THREADS, _ROWS, _all_finite, _check_rows, _Job, _unit
+from .csv import _ARROW_THREADS, _ROWS, _all_finite, _check_rows, _unit, _Workers
 
 _HEADER_KEYS = {"CCSDS_AEM_VERS", "CLASSIFICATION", "CREATION_DATE", "ORIGINATOR", "MESSAGE_ID"}
 _META_KEYS = {
@@ -630,9 +630,9 @@ def _data_section(f, path, seg, start_line, pos, sink=None):
         while pending:
             take()
 
-    try:
+    with _Workers(threads) as workers:
         while True:
-            chunk = f.read(BLOCK)
+            chunk = f.read(BLOCK // 2)  # half blocks: two are parsed at once
             buf = carry + chunk if carry else chunk
             if not chunk and not buf:
                 drain()
@@ -662,7 +662,7 @@ def _data_section(f, path, seg, start_line, pos, sink=None):
                 nlines = newlines(block) + (0 if block.endswith(b"\n") else 1)
                 if len(pending) == threads:
                     take()
-                pending.append((_Job(_parse_data_fast, block, ncol, utc, nlines), block, lineno))
+                pending.append((workers.submit(_parse_data_fast, block, ncol, utc, nlines), block, lineno))
                 lineno += nlines
             if stop is not None:
                 drain()
@@ -688,9 +688,6 @@ def _data_section(f, path, seg, start_line, pos, sink=None):
                     f"{start_line} before the end of the file.",
                 )
             offset += len(chunk)
-    finally:
-        for job, _, _ in pending:
-            job.join()
 
 
 def _count_section(f):
