@@ -95,10 +95,11 @@ def read_csv(path, *, scalar_first=False) -> AttitudeTable:
     table into segments. A file without a header must have 5 or 8 columns.
 
     The rows are parsed a block at a time straight into numpy arrays (by
-    ``pyarrow.csv`` when it is installed, else by numpy); a file with text
-    columns, quoted fields or comment lines among the rows is read line by
-    line. Either way a line is at most 64 KiB and the memory taken is
-    proportional to the samples returned.
+    ``pyarrow.csv`` when it is installed, a block on each of up to 4
+    threads, else by numpy); a file with text columns, quoted fields or
+    comment lines among the rows is read line by line. Either way a line is
+    at most 64 KiB and the memory taken is proportional to the samples
+    returned.
 
     Parameters
     ----------
