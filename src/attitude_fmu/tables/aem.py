@@ -602,16 +602,26 @@ def _data_section(f, path, seg, start_line, pos, sink=None):
     at = meta["ATTITUDE_TYPE"].upper()
     ncol = _QUAT_TYPES[at][0]
     utc = meta["TIME_SYSTEM"].strip().upper() in _TIME_SYSTEMS_UTC
-    data = _Data(_count_section(f), ncol) if sink is None else _Data()
     lineno = start_line + 1  # of the next line to read
     carry = b""
     offset = f.tell()
+    start = offset
+
+    def allocated():
+        """The arrays of the section, allocated once (counted while the first blocks are parsed)."""
+        with open(path, "rb") as g:
+            g.seek(start)
+            return _Data(_count_section(g), ncol)
+
+    data = None if sink is None else _Data()
     # blocks parsed on threads (a block each, in the order of the file), taken in order
     pending: deque = deque()
     threads = _ARROW_THREADS
 
     def take():
         nonlocal data
+        if data is None:
+            data = allocated()
         job, block, first = pending.popleft()
         try:
             sec, atto, vals, exact = job.get()
@@ -627,8 +637,11 @@ def _data_section(f, path, seg, start_line, pos, sink=None):
             data = _Data()
 
     def drain():
+        nonlocal data
         while pending:
             take()
+        if data is None:
+            data = allocated()
 
     with _Workers(threads) as workers:
         while True:
@@ -664,6 +677,8 @@ def _data_section(f, path, seg, start_line, pos, sink=None):
                     take()
                 pending.append((workers.submit(_parse_data_fast, block, ncol, utc, nlines), block, lineno))
                 lineno += nlines
+                if data is None and len(pending) == threads:
+                    data = allocated()
             if stop is not None:
                 drain()
                 # continue line by line after the DATA_STOP line
