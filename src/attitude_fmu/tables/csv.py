@@ -397,9 +397,6 @@ class _Job:
         finally:
             self._done.set()
 
-    def join(self):
-        self._done.wait()
-
     def get(self):
         self._done.wait()
         if self._error is not None:
