@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import csv
 import io
+import os
+import queue
 import re
+import threading
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -17,8 +21,10 @@ from ._text import (
     Irregular,
     arrow_float64,
     blocks,
+    count_lines,
     decode,
     format_floats,
+    line_blocks,
     parse_block,
     pyarrow_csv,
     quote,
@@ -89,10 +95,11 @@ def read_csv(path, *, scalar_first=False) -> AttitudeTable:
     table into segments. A file without a header must have 5 or 8 columns.
 
     The rows are parsed a block at a time straight into numpy arrays (by
-    ``pyarrow.csv`` when it is installed, else by numpy); a file with text
-    columns, quoted fields or comment lines among the rows is read line by
-    line. Either way a line is at most 64 KiB and the memory taken is
-    proportional to the samples returned.
+    ``pyarrow.csv`` when it is installed, a block on each of up to 4
+    threads, else by numpy); a file with text columns, quoted fields or
+    comment lines among the rows is read line by line. Either way a line is
+    at most 64 KiB and the memory taken is proportional to the samples
+    returned.
 
     Parameters
     ----------
@@ -249,14 +256,20 @@ def _read_fast(f, path, pre, scalar_first):
     if not peek.strip():
         raise Irregular  # no rows, or a blank line first: the exact path says so
     lay = _Layout(path, pre.header, pre.header_line, len(peek.split(b",")))
-    n = _count_rows(f)  # first, so that the arrays are allocated once
-    dest = _Destination(n, lay, scalar_first)
-    done = False
+
+    def destination():
+        """The arrays, of the count of rows (counted first, so that they are allocated once)."""
+        with open(path, "rb") as g:
+            g.seek(first)
+            return _Destination(count_lines(g), lay, scalar_first)
+
+    done, dest = False, None
     if pacsv is not None:
-        done = _columns_pyarrow(pacsv, f, path, pre, lay, dest.cols)
+        done, dest = _columns_pyarrow(pacsv, f, lay, destination)
     if not done:
         f.seek(first)
-        _columns_numpy(f, path, pre, lay, dest.cols)
+        dest = dest or destination()
+        _columns_numpy(f, path, pre, lay, dest)
     return _table_of(path, pre, lay, dest.cols, scalar_first, assembled=dest)
 
 
@@ -266,6 +279,8 @@ class _Destination:
     ``cols`` lists the file's columns in order, each a view of the array it
     belongs in (the quaternion columns are views of ``q``, in the order of
     ``scalar_first``), so that the parsers write every value once, in place.
+    The parsers :meth:`check` each block of rows once written (while it is
+    in cache, and while the next block is parsed).
     """
 
     def __init__(self, n, lay, scalar_first):
@@ -278,64 +293,155 @@ class _Destination:
             self.cols += [self.w[:, k] for k in range(3)]
         self.cols += [np.empty(n) for _ in range(lay.nnum, lay.ncol)]
 
+    def check(self, i, j):
+        """Rows ``i:j``: times and rates finite, quaternions normalized in place (as ``_unit``).
 
-#: Whether pyarrow's streaming reader parses ahead on threads (faster on several
-#: cores; its blocks in flight cost memory).
-_ARROW_THREADS = True
-
-
-def _count_rows(f):
-    """Lines from the position of ``f`` to its end (a last line without newline counts); f is rewound."""
-    start = f.tell()
-    n = 0
-    last = b"\n"
-    while True:
-        chunk = f.read(BLOCK)
-        if not chunk:
-            break
-        n += chunk.count(b"\n")
-        last = chunk[-1:]
-    f.seek(start)
-    return n + (last != b"\n")
+        ``Irregular`` for anything ``_table_of`` would refuse.
+        """
+        w = None if self.w is None else self.w[i:j]
+        if not (_finite(self.t[i:j]) and (w is None or _finite(w))):
+            raise Irregular
+        try:
+            _unit(self.q[i:j])
+        except ValueError:
+            raise Irregular from None
 
 
-def _columns_pyarrow(pacsv, f, path, pre, lay, out):
-    """Columns by pyarrow's CSV reader, a block of lines at a time into ``out``; False if it cannot.
+def _finite(a) -> bool:
+    """All of ``a`` finite: its sum is (else, as the sum may overflow, each value is checked)."""
+    return bool(np.isfinite(np.add.reduce(a, axis=None))) or bool(np.isfinite(a).all())
 
-    ``out`` lists one array (or view) per column, of the count of rows; each
-    block's table is dropped once copied, so that the memory taken is the
-    arrays plus one block. (pyarrow's streaming reader reads ahead of its
-    consumer without bound: the whole file, in its buffers.)
+
+#: Blocks pyarrow parses at once, one on each thread (and one more being copied):
+#: the memory taken is the arrays plus about 3 blocks of text and parsed
+#: values per thread.
+_ARROW_THREADS = max(
+    1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+)
+
+
+def _columns_pyarrow(pacsv, f, lay, destination):
+    """Columns by pyarrow's CSV reader: (True, the :class:`_Destination`), or (False, it or None).
+
+    Blocks of lines are parsed on :data:`_ARROW_THREADS` threads (a block
+    each, while the previous is copied and checked, and, at the start, while
+    the rows are counted for ``destination()``); each block's table is
+    dropped once copied, so that the memory taken is the arrays plus a few
+    blocks. (pyarrow's streaming reader reads ahead of its consumer without
+    bound: the whole file, in its buffers; its whole-file reader holds the
+    whole file as text and as columns.)
     """
     import pyarrow as pa
 
     names = [f"c{i}" for i in range(lay.ncol)]
     opts = dict(
-        read_options=pacsv.ReadOptions(column_names=names, use_threads=_ARROW_THREADS),
+        read_options=pacsv.ReadOptions(
+            column_names=names, use_threads=False, block_size=BLOCK + MAX_LINE
+        ),
         parse_options=pacsv.ParseOptions(delimiter=",", ignore_empty_lines=False),
         convert_options=pacsv.ConvertOptions(
             column_types={c: pa.float64() for c in names}, quoted_strings_can_be_null=False
         ),
     )
-    n = out[0].size
+    dest = None
     i = 0
+    pending: deque = deque()
+
+    def take():
+        nonlocal i, dest
+        if dest is None:
+            dest = destination()
+        tbl = pending.popleft().get()
+        j = i + tbl.num_rows
+        if j > len(dest.t):
+            raise Irregular
+        for c in range(lay.ncol):
+            arrow_float64(tbl.column(c), dest.cols[c][i:j])
+        dest.check(i, j)
+        i = j
+
+    threads = _ARROW_THREADS
     try:
-        for _, block in blocks(f, path, pre.data_line, numbered=False):
-            tbl = pacsv.read_csv(pa.py_buffer(block), **opts)
-            j = i + tbl.num_rows
-            if j > n:
-                return False
-            for c in range(lay.ncol):
-                arrow_float64(tbl.column(c), out[c][i:j])
-            i = j
-            del tbl
+        with _Workers(threads) as workers:
+            # a block stays valid while it is parsed and until its table is copied
+            for block in line_blocks(f, buffers=threads + 1):
+                if len(pending) == threads:
+                    take()
+                pending.append(workers.submit(pacsv.read_csv, pa.py_buffer(block), **opts))
+                if dest is None and len(pending) == threads:
+                    dest = destination()  # while the first blocks are parsed
+            while pending:
+                take()
     except (pa.ArrowInvalid, pa.ArrowException, ValueError, Irregular):
-        return False  # the numpy path takes it (and names the line of any error)
-    return i == n
+        return False, dest  # the numpy path takes it (and names the line of any error)
+    if dest is None:
+        dest = destination()  # no rows (the numpy path says so)
+    return i == len(dest.t), dest
 
 
-def _columns_numpy(f, path, pre, lay, out):
-    """Columns by numpy, a block at a time, into ``out`` (one array or view per column)."""
+class _Job:
+    """``fn(*args, **kw)``, run by a :class:`_Workers` thread; :meth:`get` waits for it (or raises)."""
+
+    def __init__(self, fn, *args, **kw):
+        self._call = (fn, args, kw)
+        self._result = self._error = None
+        self._done = threading.Event()
+
+    def run(self):
+        fn, args, kw = self._call
+        self._call = None  # the arguments go with the call
+        try:
+            self._result = fn(*args, **kw)
+        except BaseException as exc:  # handed to get()
+            self._error = exc
+        finally:
+            self._done.set()
+
+    def get(self):
+        self._done.wait()
+        if self._error is not None:
+            raise self._error
+        return self._result
+
+
+class _Workers:
+    """``count`` threads running the :class:`_Job` of :meth:`submit`, in turn; a context manager.
+
+    The same threads all along (not one per block): the memory allocators
+    keep a cache per thread.
+    """
+
+    def __init__(self, count):
+        self._jobs = queue.SimpleQueue()
+        self._threads = [threading.Thread(target=self._serve, daemon=True) for _ in range(count)]
+        for th in self._threads:
+            th.start()
+
+    def _serve(self):
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            job.run()
+
+    def submit(self, fn, *args, **kw) -> _Job:
+        job = _Job(fn, *args, **kw)
+        self._jobs.put(job)
+        return job
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        for _ in self._threads:
+            self._jobs.put(None)
+        for th in self._threads:
+            th.join()
+
+
+def _columns_numpy(f, path, pre, lay, dest):
+    """Columns by numpy, a block at a time, into ``dest`` (a :class:`_Destination`)."""
+    out = dest.cols
     n = out[0].size
     i = 0
     for _, block in blocks(f, path, pre.data_line, numbered=False):
@@ -345,6 +451,7 @@ def _columns_numpy(f, path, pre, lay, out):
             raise Irregular
         for c in range(lay.ncol):
             out[c][i:j] = v[:, c]
+        dest.check(i, j)
         i = j
     if i != n:
         raise Irregular
@@ -353,8 +460,9 @@ def _columns_numpy(f, path, pre, lay, out):
 def _table_of(path, pre, lay, cols, scalar_first, assembled=None):
     """The table from checked-or-not columns; anything wrong is ``Irregular``.
 
-    ``assembled``: the :class:`_Destination` that ``cols`` are views of (else
-    the columns are copied into ``t``, ``q`` and ``w``).
+    ``assembled``: the :class:`_Destination` that ``cols`` are views of, its
+    rows checked and normalized (else the columns are copied into ``t``,
+    ``q`` and ``w``, and checked here).
     """
     n = cols[0].size
     if n == 0:
@@ -372,7 +480,7 @@ def _table_of(path, pre, lay, cols, scalar_first, assembled=None):
             w = np.empty((n, 3))
             for k in range(3):
                 w[:, k] = cols[5 + k]
-    if not (_all_finite(t) and _all_finite(q) and (w is None or _all_finite(w))):
+    if assembled is None and not (_all_finite(t) and _all_finite(q) and (w is None or _all_finite(w))):
         raise Irregular
     columns = {}
     for c in range(lay.nnum, lay.ncol):
@@ -392,7 +500,7 @@ def _table_of(path, pre, lay, cols, scalar_first, assembled=None):
         starts = np.array([0])
     bounds = list(starts) + [n]
     try:
-        qn = _unit(q)
+        qn = q if assembled is not None else _unit(q)
     except ValueError:
         raise Irregular from None
     segments = []
