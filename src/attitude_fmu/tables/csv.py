@@ -335,9 +335,7 @@ def _columns_pyarrow(pacsv, f, lay, destination):
 
     names = [f"c{i}" for i in range(lay.ncol)]
     opts = dict(
-        read_options=pacsv.ReadOptions(
-            column_names=names, use_threads=False, block_size=BLOCK + MAX_LINE
-        ),
+        read_options=pacsv.ReadOptions(column_names=names, use_threads=False, block_size=BLOCK + MAX_LINE),
         parse_options=pacsv.ParseOptions(delimiter=",", ignore_empty_lines=False),
         convert_options=pacsv.ConvertOptions(
             column_types={c: pa.float64() for c in names}, quoted_strings_can_be_null=False
