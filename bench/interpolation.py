@@ -159,7 +159,10 @@ def main(argv=None):
     # ---- sizes: the same queries over 1e2 .. 1e6 samples
     sizes = [int(x) for x in args.sizes.split(",") if x.strip()]
     if sizes:
-        print(f"\nSample count sweep ({M:,} queries; ratio = scipy Slerp time / ours on the same samples)\n")
+        print(
+            f"\nSample count sweep ({M:,} queries; ratio = scipy Slerp time / ours on the same "
+            "samples, the anchor timed again (best of 2) next to each cell)\n"
+        )
         print("| method | " + " | ".join(f"N = {n:,}" for n in sizes) + " |")
         print("|---|" + "---:|" * len(sizes))
         data = []
@@ -167,12 +170,13 @@ def main(argv=None):
             ts = np.linspace(0.0, 1000.0, n_s)
             qs, ws = coning(ts)
             sl = Slerp(ts, Rotation.from_quat(qs))
-            data.append((ts, qs, ws, best(lambda: sl(tq).as_quat(), repeat)))
+            data.append((ts, qs, ws, sl))
         for method, opts, rates, budgeted in BATCH:
             cells = []
-            for ts, qs, ws, anchor_n in data:
+            for ts, qs, ws, sl in data:
                 itp = Interpolator(ts, qs, ws if rates else None, method, **opts)
-                ratio = anchor_n / best(lambda: itp(tq), repeat)
+                ours = best(lambda: itp(tq), repeat)
+                ratio = best(lambda: sl(tq).as_quat(), 2) / ours
                 failed |= budgeted and ratio < BUDGET
                 cells.append(f"{ratio:.2f}")
             print(f"| {label(method, opts, rates)} | " + " | ".join(cells) + " |")

@@ -83,7 +83,7 @@ def test_kernel_equals_its_formula_on_numpy():
     k = _kernels.kernel(formula, 16)
     assert k is not None
     qk, wk = np.empty((M, 4)), np.empty((M, 3))
-    k(G, idx, tq, qk, wk)
+    k(np.ascontiguousarray(G.T), idx, tq, qk, wk)
     q, rq, w, rw = formula(np.take(G, idx, axis=1), tq, ArrayOps)
     np.testing.assert_allclose(qk, (np.array(q) * rq).T, rtol=0, atol=1e-13)
     np.testing.assert_allclose(wk, (np.array(w) * rw).T, rtol=0, atol=1e-13)

@@ -251,7 +251,12 @@ def _literal(x):
 
 
 def _c_source(tr, n_rows, outputs):
-    """C source of the loop: ``outputs`` (q0..q3, w0..w2 node indices) from rows ``g0..`` and ``tq``."""
+    """C source of the loop: ``outputs`` (q0..q3, w0..w2 node indices) from the table's rows and ``tq``.
+
+    The table is read interval-major (``G[j * n_rows + r]``, the transpose of the
+    forms' (rows, intervals) layout): a query's interval data are a few adjacent
+    cache lines, which keeps the kernel fast when the intervals do not fit the caches.
+    """
     live = set()
     stack = list(outputs)
     while stack:
@@ -268,7 +273,7 @@ def _c_source(tr, n_rows, outputs):
         if op == "const":
             e = _literal(a[0])
         elif op == "in":
-            e = "tq" if a[0] < 0 else f"G[{a[0]} * K + j]"
+            e = "tq" if a[0] < 0 else f"G[j * {n_rows} + {a[0]}]"
         elif op in _C_BIN:
             e = f"v{a[0]} {op} v{a[1]}"
         elif op == "neg":
@@ -387,19 +392,23 @@ def _load(src):
 
 
 class Kernel:
-    """A compiled formula: ``k(G, idx, tq, q_out, w_out)`` fills the outputs of every query."""
+    """A compiled formula: ``k(GT, idx, tq, q_out, w_out)`` fills the outputs of every query.
+
+    ``GT``: the form's table interval-major, shape (intervals, rows), C-contiguous.
+    """
 
     def __init__(self, fn, n_rows, src):
         self._fn, self.n_rows, self.source = fn, n_rows, src
 
-    def __call__(self, G, idx, tq, q_out, w_out):
-        assert G.dtype == np.float64 and G.flags.c_contiguous and G.shape[0] == self.n_rows
+    def __call__(self, GT, idx, tq, q_out, w_out):
+        G = GT
+        assert G.dtype == np.float64 and G.flags.c_contiguous and G.shape[1] == self.n_rows
         idx = np.ascontiguousarray(idx, dtype=np.int64)
         tq = np.ascontiguousarray(tq, dtype=np.float64)
         assert q_out.flags.c_contiguous and w_out.flags.c_contiguous
         self._fn(
             G.ctypes.data,
-            G.shape[1],
+            G.shape[0],
             idx.ctypes.data,
             tq.ctypes.data,
             tq.size,

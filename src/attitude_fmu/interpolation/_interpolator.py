@@ -256,6 +256,8 @@ class Interpolator:
         if k is False:
             f = getattr(self._form, "formula", None)
             k = None if f is None else _kernels.kernel(f, self._form._G.shape[0])
+            # the kernel reads the table interval-major (one more copy of it)
+            self._kern_G = None if k is None else np.ascontiguousarray(self._form._G.T)
             self._kern = k
         return k
 
@@ -264,7 +266,7 @@ class Interpolator:
         qo = np.empty((M, 4))  # C-ordered outputs, written in place block by block
         wo = np.empty((M, 3))
         if M >= KERNEL_MIN and self._kernel() is not None:
-            self._kern(self._form._G, self._locate(tq) if idx is None else idx, tq, qo, wo)
+            self._kern(self._kern_G, self._locate(tq) if idx is None else idx, tq, qo, wo)
             return qo, wo
         B = getattr(self._form, "block", _BLOCK)
         for s in range(0, M, B):
