@@ -11,8 +11,8 @@ Anchor, measured in the same run: the method's own work on the same samples,
 with nothing around it: one ``seg(t)`` per step, and one
 :func:`~attitude_fmu.interpolation._segment.build_segment` per interval and
 window it is evaluated on (the samples of the method's window the stream
-holds at that step: squad rebuilds an interval when the sample after it
-arrives, the others build each interval once). The
+holds at that step; at a sample time, the interval after it once that is
+held, as the stream does: each interval is built once). The
 stream's own overhead is the difference (validation, normalization, sign,
 the buffer, the newest-interval check, output sign continuity, dispatch).
 
@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import argparse
 import time
-from bisect import bisect_left
+from bisect import bisect_right
 
 from _report import footer, header
 
@@ -78,8 +78,9 @@ def run_anchor(method, ts, qs, ws, steps, dt, period):
         horizon = t + period
         while k < n and ts[k] <= horizon:
             k += 1  # the samples the stream holds: ts[:k]
-        if not lo < t <= hi or (after and key[1] < min(k - 1, key[0] + 1 + after)):
-            i = max(0, bisect_left(ts, t, 0, k) - 1)
+        if not lo <= t < hi or (after and key[1] < min(k - 1, key[0] + 1 + after)):
+            # the interval holding t, the one after a sample time once it is held (as the stream)
+            i = max(0, min(bisect_right(ts, t, 0, k) - 1, k - 2))
             a, b = max(0, i - before), min(k - 1, i + 1 + after)
             seg = build_segment(m, ts[a : b + 1], qs[a : b + 1], ws[a : b + 1] if rates else None, i - a)
             lo, hi, key = ts[i], ts[i + 1], (i, b)
