@@ -9,7 +9,10 @@ their evaluation, squad, coasting) is written once, in
 * a Python float on the per-step path (:data:`FloatOps`: the FMU's
   ``do_step``, where numpy on 4-element arrays costs ~100 us a call), or
 * a numpy array over intervals or queries on the batch path
-  (:data:`ArrayOps`).
+  (:data:`ArrayOps`), or
+* a traced symbol (:class:`attitude_fmu._kernels.SymOps`, the same
+  primitives recording each operation), from which a batch evaluation is
+  compiled into one fused C loop.
 
 The formulas use ``+ - * /``, the quaternion products of
 :mod:`attitude_fmu._scalar` (which are plain arithmetic and so serve both)
@@ -70,11 +73,6 @@ class FloatOps:
     @staticmethod
     def zeros_like(x):
         return 0.0
-
-    @staticmethod
-    def rows(G, start, n, c):
-        """Rows ``n`` x ``c`` of the components ``G[start:]`` (the horner layout)."""
-        return [tuple(G[start + i * c : start + (i + 1) * c]) for i in range(n)]
 
     @staticmethod
     def horner(C, u):
