@@ -187,14 +187,6 @@ class _Form:
         q, w = form_eval(PA, PB, theta, V1, tim, self.normalize, (tq - t0) / T, T, ops)
         return q, 1.0, w, 1.0
 
-    def evaluate(self, idx, tq, q_out, w_out):
-        """Fill ``q_out`` (4, B) and ``w_out`` (3, B) for intervals ``idx`` at times ``tq``."""
-        q, _, w, _ = self.formula(np.take(self._G, idx, axis=1), tq, ArrayOps)
-        for k in range(4):
-            q_out[k] = q[k]
-        for k in range(3):
-            w_out[k] = w[k]
-
     def segment(self, i):
         t0, T, PA, theta, PB, V1, tim = self._split(self._G[:, i : i + 1])
 

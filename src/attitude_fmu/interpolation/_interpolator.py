@@ -7,6 +7,7 @@ import numpy as np
 from .. import _kernels
 from .. import quaternion as Q
 from .._checks import as_flag, as_query, as_scalar, as_times, as_vectors
+from .._ops import ArrayOps
 from ._branches import _branches
 from ._extrapolate import CoastSegment, _check_coast, _coast, _dynamics_segment, _dynamics_states
 from ._registry import _check_base, _check_intervals, _check_method, _check_turns, builder, needs_rates
@@ -268,11 +269,22 @@ class Interpolator:
         if M >= KERNEL_MIN and self._kernel() is not None:
             self._kern(self._kern_G, self._locate(tq) if idx is None else idx, tq, qo, wo)
             return qo, wo
-        B = getattr(self._form, "block", _BLOCK)
+        form = self._form
+        formula = getattr(form, "formula", None)
+        B = getattr(form, "block", _BLOCK)
         for s in range(0, M, B):
             e = min(M, s + B)
             ib = self._locate(tq[s:e]) if idx is None else idx[s:e]
-            self._form.evaluate(ib, tq[s:e], qo[s:e].T, wo[s:e].T)
+            q_out, w_out = qo[s:e].T, wo[s:e].T
+            if formula is None:
+                form.evaluate(ib, tq[s:e], q_out, w_out)
+                continue
+            # the form's one formula on the block's gathered columns (as the kernel runs it)
+            q, rq, w, rw = formula(np.take(form._G, ib, axis=1), tq[s:e], ArrayOps)
+            for k in range(4):
+                np.multiply(q[k], rq, out=q_out[k])
+            for k in range(3):
+                np.multiply(w[k], rw, out=w_out[k])
         return qo, wo
 
     def __call__(self, t_query):

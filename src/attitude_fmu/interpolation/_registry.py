@@ -78,7 +78,8 @@ class MethodSpec(NamedTuple):
     batch : str
         ``"module:function"`` (in this package) building the method over every
         interval, on arrays: ``f(method, itp, Qc, phi, options) -> form`` with
-        ``form.evaluate(idx, tq, q_out, w_out)`` and ``form.segment(i)`` (and
+        ``form.formula(G, tq, ops)`` over its table ``form._G`` (or
+        ``form.evaluate(idx, tq, q_out, w_out)``) and ``form.segment(i)`` (and
         ``form.chain`` where it re-chains the sample signs); ``options`` holds
         ``timing``, ``degree`` and ``window``. The :class:`Interpolator`
         calls it.

@@ -175,13 +175,6 @@ class _Squad:
         q, w = squad_eval(*rec, (tq - t0) / T, T, ops)
         return q, 1.0, w, 1.0
 
-    def evaluate(self, idx, tq, q_out, w_out):
-        q, _, w, _ = self.formula(np.take(self._G, idx, axis=1), tq, ArrayOps)
-        for k in range(4):
-            q_out[k] = q[k]
-        for k in range(3):
-            w_out[k] = w[k]
-
     def segment(self, i):
         t0, T, (th1, th2, A, Ae1, P, phi) = self._split(self._G[:, i].tolist())
         return SquadSegment(t0, T, (th1, th2, tuple(A), tuple(Ae1), tuple(P), tuple(phi)))

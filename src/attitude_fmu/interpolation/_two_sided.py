@@ -583,14 +583,6 @@ class TwoSidedForm:
         q, r, wT, n2 = combine(tuple(pa), tuple(da), u, self._split(G[2 + 4 * n :]), self.normalize, ops)
         return q, r, wT, 1.0 / (n2 * T)
 
-    def evaluate(self, idx, tq, q_out, w_out):
-        """Fill ``q_out`` (4, B) and ``w_out`` (3, B) for intervals ``idx`` at times ``tq``."""
-        q, r, w, s = self.formula(np.take(self._G, idx, axis=1), tq, ArrayOps)
-        for k in range(4):
-            np.multiply(q[k], r, out=q_out[k])
-        for k in range(3):
-            np.multiply(w[k], s, out=w_out[k])
-
     def segment(self, i):
         """Plain-float evaluator of interval ``i``."""
         n = self._n
