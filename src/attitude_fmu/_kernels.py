@@ -40,6 +40,8 @@ import warnings
 
 import numpy as np
 
+from ._ops import FloatOps
+
 __all__ = ["Sym", "SymOps", "Untraceable", "kernel", "available"]
 
 
@@ -217,23 +219,9 @@ class SymOps:
         """Rows ``n`` x ``c`` of the components ``G[start:]`` (the horner layout)."""
         return [tuple(G[start + i * c : start + (i + 1) * c]) for i in range(n)]
 
-    @staticmethod
-    def horner(C, u):
-        acc = list(C[-1])
-        for k in range(len(C) - 2, -1, -1):
-            acc = [a * u + c for a, c in zip(acc, C[k])]
-        return tuple(acc)
-
-    @staticmethod
-    def horner_d(C, u):
-        acc = list(C[-1])
-        d = None
-        for k in range(len(C) - 2, -1, -1):
-            d = list(acc) if d is None else [dk * u + a for dk, a in zip(d, acc)]
-            acc = [a * u + c for a, c in zip(acc, C[k])]
-        if d is None:
-            d = [0.0] * len(acc)
-        return tuple(acc), tuple(d)
+    # the float path's Horner sums, which are plain arithmetic on rows of components
+    horner = staticmethod(FloatOps.horner)
+    horner_d = staticmethod(FloatOps.horner_d)
 
 
 # ---- printing a trace as C
@@ -401,14 +389,13 @@ class Kernel:
         self._fn, self.n_rows, self.source = fn, n_rows, src
 
     def __call__(self, GT, idx, tq, q_out, w_out):
-        G = GT
-        assert G.dtype == np.float64 and G.flags.c_contiguous and G.shape[1] == self.n_rows
+        assert GT.dtype == np.float64 and GT.flags.c_contiguous and GT.shape[1] == self.n_rows
         idx = np.ascontiguousarray(idx, dtype=np.int64)
         tq = np.ascontiguousarray(tq, dtype=np.float64)
         assert q_out.flags.c_contiguous and w_out.flags.c_contiguous
         self._fn(
-            G.ctypes.data,
-            G.shape[0],
+            GT.ctypes.data,
+            GT.shape[0],
             idx.ctypes.data,
             tq.ctypes.data,
             tq.size,

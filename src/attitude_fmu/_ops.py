@@ -101,8 +101,13 @@ class FloatOps:
     def horner_d(C, u):
         """Value and u-derivative at ``u`` of the quaternion polynomial rows ``C`` (ascending powers)."""
         ax, ay, az, aw = C[-1]
-        dx = dy = dz = dw = 0.0
-        for k in range(len(C) - 2, -1, -1):
+        if len(C) == 1:
+            return (ax, ay, az, aw), (0.0, 0.0, 0.0, 0.0)
+        # the first step written out (as on arrays): d = C[n-1], a = C[n-1] u + C[n-2]
+        dx, dy, dz, dw = ax, ay, az, aw
+        cx, cy, cz, cw = C[-2]
+        ax, ay, az, aw = ax * u + cx, ay * u + cy, az * u + cz, aw * u + cw
+        for k in range(len(C) - 3, -1, -1):
             cx, cy, cz, cw = C[k]
             dx = dx * u + ax
             dy = dy * u + ay
