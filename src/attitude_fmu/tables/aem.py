@@ -643,18 +643,21 @@ def _data_section(f, path, seg, start_line, pos, sink=None):
         if data is None:
             data = allocated()
 
+    def unclosed():
+        drain()
+        _fail(
+            path,
+            lineno,
+            f"expected DATA_STOP to close the data block opened at line {start_line} "
+            "before the end of the file.",
+        )
+
     with _Workers(threads) as workers:
         while True:
             chunk = f.read(BLOCK // 2)  # half blocks: two are parsed at once
             buf = carry + chunk if carry else chunk
             if not chunk and not buf:
-                drain()
-                _fail(
-                    path,
-                    lineno,
-                    f"expected DATA_STOP to close the data block opened at line "
-                    f"{start_line} before the end of the file.",
-                )
+                unclosed()
             stop = _find_stop(buf)
             if stop is not None:
                 block, rest_at = buf[: stop[0]], stop[1]
@@ -695,13 +698,7 @@ def _data_section(f, path, seg, start_line, pos, sink=None):
                 data.finish(ncol)
                 return data
             if not chunk:
-                drain()
-                _fail(
-                    path,
-                    lineno,
-                    f"expected DATA_STOP to close the data block opened at line "
-                    f"{start_line} before the end of the file.",
-                )
+                unclosed()
             offset += len(chunk)
 
 
