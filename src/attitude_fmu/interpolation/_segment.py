@@ -10,6 +10,8 @@ valid (the stream checks them as they arrive).
 
 from __future__ import annotations
 
+import functools
+
 from .._ops import FloatOps
 from ._branches import branch
 from ._registry import METHODS, builder, check_turn, window
@@ -46,10 +48,7 @@ def build_segment(method, t, q, w, i, *, degree=None, **options):
         ``seg(t) -> (q, w)`` tuples of floats, ``seg.ambiguous`` the pi/T
         rule of the interval. Its sign follows the first sample of the window.
     """
-    plan = _PLANS.get((method, degree, w is not None))
-    if plan is None:
-        plan = _plan(method, degree, w is not None)
-    make, degree, before, after = plan
+    make, degree, before, after = _plan(method, degree, w is not None)
     lo = i - before if i > before else 0
     hi = i + 1 + after
     if hi > len(t) - 1:
@@ -77,19 +76,13 @@ def build_segment(method, t, q, w, i, *, degree=None, **options):
     return seg
 
 
-#: ``(method, degree, rates) -> (builder, degree, before, after)`` of the calls so far.
-_PLANS: dict[tuple, tuple] = {}
-
-
+@functools.lru_cache(maxsize=64)
 def _plan(method, degree, rates):
-    """The segment builder, the degree and the window of ``method`` (kept in :data:`_PLANS`)."""
+    """The segment builder, the degree and the window of ``method`` (``rates``: ``w`` given)."""
     make = builder(method, "segment")
     if make is None:
         raise ValueError(
             f"method {method!r} has no float interval builder; use Interpolator(...).segment(i)."
         )
     d = METHODS[method].stream_degree if degree is None else degree
-    plan = (make, d, *window(method, d, rates))
-    if len(_PLANS) < 64:
-        _PLANS[(method, degree, rates)] = plan
-    return plan
+    return (make, d, *window(method, d, rates))
