@@ -61,17 +61,21 @@ def _extract(fmu, where: Path) -> Path:
 
 
 def _run_c_host(c_host, unzipped, env):
+    """The finished host process (``subprocess.CompletedProcess``, with its ``pid``)."""
     from fmpy import read_model_description
 
     md = read_model_description(str(unzipped / "modelDescription.xml"))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    return subprocess.run(
-        [str(c_host), str(unzipped), md.guid] + [str(vr[n]) for n in OUT_NAMES],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=120,
-    )
+    args = [str(c_host), str(unzipped), md.guid] + [str(vr[n]) for n in OUT_NAMES]
+    with subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) as p:
+        try:
+            out, err = p.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            raise
+    proc = subprocess.CompletedProcess(args, p.returncode, out, err)
+    proc.pid = p.pid
+    return proc
 
 
 def _check_c_host_rows(proc):
@@ -94,10 +98,13 @@ def test_a_c_host_runs_it_without_ld_preload(fmu, c_host, tmp_path):
 
 def test_a_c_host_runs_it_from_a_path_with_umlaut_hash_and_percent(fmu, c_host, tmp_path):
     unzipped = _extract(fmu, tmp_path / AWKWARD)
-    links_before = set(Path("/tmp").glob("attitude_fmu_*"))
-    _check_c_host_rows(_run_c_host(c_host, unzipped, _bare_env()))
-    # the symlink the front made for pythonfmu is gone after fmi2FreeInstance
-    assert set(Path("/tmp").glob("attitude_fmu_*")) <= links_before
+    proc = _run_c_host(c_host, unzipped, _bare_env())
+    _check_c_host_rows(proc)
+    assert "%" in str(unzipped)  # so the front did make its symlink
+    # the symlink the front made for pythonfmu (in a directory named by the host's
+    # process id, so tests running beside this one do not count) is gone after
+    # fmi2FreeInstance
+    assert list(Path("/tmp").glob(f"attitude_fmu_link_{proc.pid}_*")) == []
 
 
 def test_without_its_python_instantiation_fails_with_a_message(fmu, c_host, tmp_path):

@@ -500,7 +500,9 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
     char link[PATH_MAX];
     if (strchr(resources, '%') || strstr(resources, "file://") ||
         !valid_utf8((const unsigned char *)resources, &badpos)) {
-        snprintf(inst->link_dir, sizeof inst->link_dir, "/tmp/attitude_fmu_XXXXXX");
+        /* named by the process, so that whoever started it can find what it left */
+        snprintf(inst->link_dir, sizeof inst->link_dir, "/tmp/attitude_fmu_link_%ld_XXXXXX",
+                 (long)getpid());
         if (mkdtemp(inst->link_dir) == NULL) {
             FAIL(functions, name, "fmi2Instantiate: the resources path %s needs a "
                 "symlink in /tmp, which cannot be made (%s)", resources, strerror(errno));
