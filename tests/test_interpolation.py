@@ -8,7 +8,7 @@ from conftest import call_batch, evaluate
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
 
 from attitude_fmu import quaternion as Q
 from attitude_fmu.interpolation import METHODS, Interpolator, interpolate
@@ -467,6 +467,19 @@ def test_scalar_query_shape(samples):
 
 
 # ---------------------------------------------------------------------------
+def test_the_default_method_follows_the_rates(samples):
+    """No method named: hermite with rates, slerp without; each the same as when named."""
+    t, q, w = samples
+    tq = np.linspace(t[0], t[-1], 101)
+    assert Interpolator(t, q, w).method == "hermite"
+    assert Interpolator(t, q).method == "slerp"
+    for ww, named in ((w, "hermite"), (None, "slerp")):
+        qa, wa = interpolate(t, q, tq, w=ww)
+        qb, wb = interpolate(t, q, tq, w=ww, method=named)
+        assert_array_equal(qa, qb)
+        assert_array_equal(wa, wb)
+
+
 # Errors
 
 

@@ -38,17 +38,18 @@ def test_rotation_only():
     """testInterpolationRotationOnly: 6 positions over 1 s of a 0.5 pi rad/s spin, no rates.
 
     Orekit (USE_R: a degree-5 Hermite on the 6 positions): 3e-4 rad and
-    1e-2 rad/s. Without rates there is no default method (hermite needs
-    them); the position-only methods: slerp and squad are exact on this
-    spin, polynomial (Lagrange on the components, degree 5 on 6 samples) is
-    5.6e-6 rad (53x under Orekit's tolerance), and exact with its mean
-    rotation removed (``base="mean_rate"``, Orekit's own form).
+    1e-2 rad/s. The default without rates is slerp (``DEFAULT_METHOD``),
+    exact on this spin, and so is squad; polynomial (Lagrange on the
+    components, degree 5 on 6 samples) is 5.6e-6 rad (53x under Orekit's
+    tolerance), and exact with its mean rotation removed
+    (``base="mean_rate"``, Orekit's own form).
     """
     alpha0, omega = 0.5 * math.pi, 0.5 * math.pi
     t = np.array([0.0, 0.2, 0.4, 0.6, 0.8, 1.0])
     tq = np.arange(0.0, 1.0, 0.001)
     qt = rz(alpha0 - omega * tq)
     for method, opts, factor in (
+        (None, {}, 100),  # the default settings
         ("slerp", {}, 100),
         ("squad", {}, 100),
         ("polynomial", {"base": "mean_rate"}, 100),

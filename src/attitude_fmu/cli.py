@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .interpolation import BASE, BASES, TIMINGS, needs_rates
+from .interpolation import BASE, BASES, TIMINGS, default_method, needs_rates
 from .interpolation import METHODS as _METHODS
 
 PROG = "attitude-fmu"
@@ -273,7 +273,7 @@ class _Resampler:
         lo = float(chunk.t[0]) if lo_u is None else max(lo_u, float(chunk.t[0]))
         if self.t0 is None:
             self.t0 = lo
-        method = self.args.method or chunk.method or ("hermite" if chunk.w is not None else "slerp")
+        method = self.args.method or chunk.method or default_method(chunk.w is not None)
         degree = (
             self.args.degree
             if self.args.degree is not None

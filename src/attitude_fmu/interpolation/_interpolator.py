@@ -10,7 +10,15 @@ from .._checks import as_flag, as_query, as_scalar, as_times, as_vectors
 from .._ops import ArrayOps
 from ._branches import _branches
 from ._extrapolate import CoastSegment, _check_coast, _coast, _dynamics_segment, _dynamics_states
-from ._registry import _check_base, _check_intervals, _check_method, _check_turns, builder, needs_rates
+from ._registry import (
+    _check_base,
+    _check_intervals,
+    _check_method,
+    _check_turns,
+    builder,
+    default_method,
+    needs_rates,
+)
 
 #: Queries are evaluated in blocks of this many (fits the caches).
 _BLOCK = 16384
@@ -36,8 +44,9 @@ class Interpolator:
         ``slerp`` with ``timing="rates"``; with them ``polynomial`` is a
         Hermite fit; every method takes the branch (and turns) of each
         interval from them.
-    method : str
-        One of :data:`METHODS`:
+    method : str, optional
+        One of :data:`METHODS`; by default ``"hermite"`` when ``w`` is given
+        and ``"slerp"`` when it is not (:data:`~._registry.DEFAULT_METHOD`):
 
         ``"linear"``
             ``q = q_i + u (q_{i+1} - q_i)``, normalized (``normalize=False``:
@@ -134,7 +143,7 @@ class Interpolator:
         t,
         q,
         w=None,
-        method="hermite",
+        method=None,
         *,
         timing="linear",
         degree=None,
@@ -147,7 +156,7 @@ class Interpolator:
         torque=None,
         step=None,
     ):
-        method = _check_method(method)
+        method = _check_method(default_method(w is not None) if method is None else method)
         t = as_times(t, "t", min_count=2)
         N = t.size
         q = Q.as_quaternion(q, "q")
@@ -366,7 +375,7 @@ class Interpolator:
         return CoastSegment(float(t0), tuple(q0.tolist()), tuple(np.asarray(w0).tolist()))
 
 
-def interpolate(t, q, t_query, w=None, method="hermite", **options):
+def interpolate(t, q, t_query, w=None, method=None, **options):
     """Attitude and body rate at ``t_query``: ``Interpolator(t, q, w, method, **options)(t_query)``.
 
     Parameters
@@ -379,8 +388,9 @@ def interpolate(t, q, t_query, w=None, method="hermite", **options):
         Query times (s).
     w : array_like, shape (N, 3), optional
         Sample body rates (rad/s).
-    method : str
-        A name in :data:`METHODS`.
+    method : str, optional
+        A name in :data:`METHODS`; by default ``"hermite"`` with ``w`` and
+        ``"slerp"`` without (:data:`~._registry.DEFAULT_METHOD`).
     **options
         Keywords of :class:`Interpolator`.
 

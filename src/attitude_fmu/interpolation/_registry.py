@@ -251,6 +251,18 @@ def window(method, degree=None, rates=True):
     return m // 2 - 1, m - m // 2 - 1
 
 
+#: The default method with rates and without: hermite (C1, exact for constant
+#: spin and coning with its two-sided base) where the samples have rates;
+#: slerp (exact for constant spin, needs nothing but positions) where they
+#: have none. Read by the Interpolator, the segmented tables and the CLI.
+DEFAULT_METHOD = {True: "hermite", False: "slerp"}
+
+
+def default_method(rates):
+    """The method used when none is named: :data:`DEFAULT_METHOD` for samples with ``rates`` or not."""
+    return DEFAULT_METHOD[bool(rates)]
+
+
 def needs_rates(method, timing="linear"):
     """Whether ``method`` (with slerp's ``timing``) refuses to run without rates."""
     slerp_rates = method == "slerp" and isinstance(timing, str) and timing == "rates"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._checks import as_array
+from ._registry import default_method
 
 __all__ = ["SegmentedInterpolator"]
 
@@ -35,7 +36,7 @@ class SegmentedInterpolator:
         self.interpolators = []
         self.methods = []
         for k, seg in enumerate(table.segments):
-            m = method or seg.method or ("hermite" if seg.w is not None else "slerp")
+            m = method or seg.method or default_method(seg.w is not None)
             opts = dict(options)
             d = degree if degree is not None else (seg.degree if m == "polynomial" else None)
             if d is not None:

@@ -155,7 +155,8 @@ class AttitudeTable:
         ----------
         method : str, optional
             Interpolation method; defaults to ``self.method``, else
-            ``"hermite"`` when the table has rates and ``"slerp"`` otherwise.
+            ``"hermite"`` when the table has rates and ``"slerp"`` otherwise
+            (:data:`attitude_fmu.interpolation.DEFAULT_METHOD`).
         degree : int, optional
             Polynomial degree; defaults to ``self.degree`` for ``"polynomial"``.
         extrapolate : bool
