@@ -8,7 +8,8 @@ time ``t``, ``add`` the samples up to ``t + 1/rate`` with ``now=t``, then
 ``output(t)``.
 
 Anchor, measured in the same run: the method's own work on the same samples,
-with nothing around it: one ``seg(t)`` per step, and one
+with nothing around it: one ``seg(t)`` per step (the segment's compiled
+kernel where there is one, as in the stream), and one
 :func:`~attitude_fmu.interpolation._segment.build_segment` per interval and
 window it is evaluated on (the samples of the method's window the stream
 holds at that step; at a sample time, the interval after it once that is
@@ -36,7 +37,7 @@ from bisect import bisect_right
 from _report import footer, header
 
 from attitude_fmu import interpolation as I
-from attitude_fmu.interpolation._segment import build_segment
+from attitude_fmu.interpolation._segment import build_segment, compiled
 from attitude_fmu.stream import SampleStream
 from attitude_fmu.testing import spin_coning
 
@@ -66,7 +67,8 @@ def run_stream(method, ts, qs, ws, steps, dt, period):
 
 
 def run_anchor(method, ts, qs, ws, steps, dt, period):
-    """The method's own work: one seg(t) per step, build_segment once per interval window used."""
+    """The method's own work: one seg(t) per step, build_segment once per interval window used
+    (evaluated as the stream evaluates it: by its compiled kernel where there is one)."""
     m = "hermite" if method == "polynomial" else method
     before, after = I.window(m)
     rates = I.uses_rates(m)
@@ -82,7 +84,9 @@ def run_anchor(method, ts, qs, ws, steps, dt, period):
             # the interval holding t, the one after a sample time once it is held (as the stream)
             i = max(0, min(bisect_right(ts, t, 0, k) - 1, k - 2))
             a, b = max(0, i - before), min(k - 1, i + 1 + after)
-            seg = build_segment(m, ts[a : b + 1], qs[a : b + 1], ws[a : b + 1] if rates else None, i - a)
+            seg = compiled(
+                build_segment(m, ts[a : b + 1], qs[a : b + 1], ws[a : b + 1] if rates else None, i - a)
+            )
             lo, hi, key = ts[i], ts[i + 1], (i, b)
         seg(t)
     return time.perf_counter() - t0

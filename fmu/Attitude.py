@@ -40,7 +40,7 @@ from _hardened_slave import (
 )
 from pythonfmu.default_experiment import DefaultExperiment
 
-from attitude_fmu import __version__
+from attitude_fmu import __version__, _kernels
 from attitude_fmu.fmu_interface import (
     INPUTS,
     LIBRARY_NAMES,
@@ -55,6 +55,9 @@ from attitude_fmu.fmu_interface import J as J_NAMES
 from attitude_fmu.interpolation import BASES
 from attitude_fmu.stream import METHODS, TIMINGS, SampleStream
 from attitude_fmu.tables import read_table
+
+# the FMU runs the kernels it ships (built by fmu_tools.build_fmu) and never a compiler
+_kernels.use_prebuilt_only()
 
 # Input slots in self._u (value reference = slot)
 _SQ, _SW, _ST, _TQ = 0, 4, 7, 8

@@ -126,6 +126,7 @@ class _NativeLogger:
         funcs = (ctypes.c_void_p * 5).from_address(words[9])
         self._env = funcs[4]
         self._fn = self._CB(funcs[0])
+        self._on = ctypes.c_uint8.from_address(addr + 8)  # debugLogging_, read live
 
     @classmethod
     def attach(cls, addr, instance_name):
@@ -159,10 +160,14 @@ class _NativeLogger:
         except Exception:
             return None
 
+    def on(self):
+        """Whether the master turned debug logging on (one read: the per-step check)."""
+        return self._on.value != 0
+
     def settings(self):
         """(debug logging on, categories) as the master last set them."""
         w = self._words
-        on = bool(ctypes.c_uint8.from_address(self._addr + 8).value)
+        on = self._on.value != 0
         cats = []
         for p in range(w[6], w[7], 32):
             s = (ctypes.c_uint64 * 2).from_address(p)
@@ -513,6 +518,8 @@ class HardenedSlave(Fmi2Slave):
         if native is None:
             return True
         try:
+            if not native.on():
+                return False
             on, cats = native.settings()
         except Exception:
             return False

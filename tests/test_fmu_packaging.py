@@ -455,3 +455,96 @@ def test_the_version_lives_in_one_place(fmu):
         [sys.executable, "-m", "attitude_fmu", "--version"], capture_output=True, text=True, check=True
     ).stdout
     assert out.split() == ["attitude-fmu", attitude_fmu.__version__]
+
+
+#: Steps Attitude.fmu under fmpy with samples of a 1 rad/s spin about z streamed one
+#: ahead at 100 Hz (1 ms steps), for every method and option the stream builds on
+#: floats; prints what the FMU's own copy of attitude_fmu._kernels did.
+_KERNEL_HOST = """
+import glob, json, math, os, sys, tempfile
+cache = tempfile.mkdtemp()
+os.environ["XDG_CACHE_HOME"] = cache  # where a compile would land
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+
+path = {fmu!r}
+d = extract(path)
+md = read_model_description(path)
+vr = {{v.name: v.valueReference for v in md.modelVariables}}
+ins = [vr["sample.q[%d]" % i] for i in range(1, 5)] + [vr["sample.w[%d]" % i] for i in range(1, 4)]
+ins.append(vr["sample.t"])
+out = [vr["q[%d]" % i] for i in range(1, 5)]
+worst = {{}}
+for method, opt, value in {variants!r}:
+    s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier="Attitude", instanceName="k")
+    s.instantiate()
+    s.setString([vr["method"]], [method])
+    if opt:
+        s.setString([vr[opt]], [value])
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    def sample(k):
+        tk = 0.01 * k
+        return [0.0, 0.0, math.sin(tk / 2), math.cos(tk / 2), 0.0, 0.0, 1.0, tk]
+    s.setReal(ins, sample(0))
+    s.exitInitializationMode()
+    for k in range(60):
+        t = 0.001 * k
+        s.setReal(ins, sample(int(t / 0.01 + 1e-9) + 1))
+        s.doStep(t, 0.001)
+        q = s.getReal(out)
+        te = t + 0.001
+        # the method's exact curve: the spin for every method but the two whose time runs
+        # unevenly (slerp's smoothstep and smootherstep) and linear (the normalized chord)
+        i = int(te / 0.01 + 1e-9)
+        u = te / 0.01 - i
+        f = {{"smoothstep": 3 * u**2 - 2 * u**3, "smootherstep": u**3 * (10 - 15 * u + 6 * u**2)}}
+        angle = 0.01 * (i + f.get(value, u))
+        if method == "linear":
+            a, b = 0.01 * i, 0.01 * (i + 1)
+            angle = 2 * math.atan2((1 - u) * math.sin(a / 2) + u * math.sin(b / 2),
+                                   (1 - u) * math.cos(a / 2) + u * math.cos(b / 2))
+        # the angle between q and the truth, 2 asin |vec(truth* (x) q)| (about z: two terms)
+        c, sn = math.cos(angle / 2), math.sin(angle / 2)
+        e = 2 * math.asin(min(1.0, math.hypot(c * q[0] + sn * q[1], c * q[1] - sn * q[0]) +
+                                   abs(c * q[2] - sn * q[3])))
+        key = method + " " + str(value)
+        worst[key] = max(worst.get(key, 0.0), e)
+    s.terminate()
+    s.freeInstance()
+module = open(os.path.join(d, "resources", "slavemodule.txt")).read().strip()
+K = sys.modules["_attitude_fmu_" + module.split("_", 1)[1] + "._kernels"]
+print("RESULT", json.dumps({{
+    "compile": K._COMPILE,
+    "used": sorted(repr(k) for k, fn in K._ONE.items() if fn is not None),
+    "missing": sorted(repr(k) for k, fn in K._ONE.items() if fn is None),
+    "loaded": sorted(os.path.relpath(lib._name, d) for lib in K._LOADED.values()),
+    "cache": glob.glob(os.path.join(cache, "**"), recursive=True),
+    "worst": worst,
+}}))
+"""
+
+
+def test_the_fmu_runs_the_kernels_it_ships_and_compiles_nothing(fmu):
+    """Every method and option the stream evaluates by a kernel finds it in the FMU.
+
+    The FMU's copy of the library loads the kernels shipped under
+    resources/<private>/_prebuilt/ (compiled by build_fmu from the shipped code
+    itself) and never starts a compiler or writes the host's cache.
+    """
+    from attitude_fmu.interpolation import BASES, TIMINGS
+
+    variants = [("linear", None, None), ("squad", None, None)]
+    variants += [("slerp", "timing", x) for x in TIMINGS]
+    variants += [(m, "base", b) for m in ("hermite", "polynomial") for b in BASES]
+    proc = run_script(_KERNEL_HOST.format(fmu=str(fmu), variants=variants))
+    (res,) = _results(proc)
+    assert res["compile"] is False
+    assert res["missing"] == []
+    assert {k.split(",")[0] for k in res["used"]} == {"('form'", "('two_sided'", "('squad'"}
+    assert res["loaded"] and all("/_prebuilt/" in p for p in res["loaded"])
+    assert res["cache"] == [res["cache"][0]]  # the empty cache directory itself
+    assert max(res["worst"].values()) < 1e-14, res["worst"]  # each method's own curve, to rounding
+    with zipfile.ZipFile(fmu) as z:
+        shipped = [n for n in z.namelist() if "/_prebuilt/" in n and n.endswith(".so")]
+    assert len(res["loaded"]) == len(shipped)  # each shipped kernel is one the stream uses

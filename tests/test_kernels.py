@@ -54,9 +54,12 @@ def test_source_prints_each_operation_once():
     q, rq, w, rw = formula(G, tr.node("in", -1), _kernels.SymOps)
     outs = [c.k for c in q] + [(c * rw).k for c in w]
     src = _kernels._c_source(tr, 2, outs)
-    lines = [ln.split("=", 1)[1] for ln in src.splitlines() if ln.strip().startswith("const double v")]
-    assert len(lines) == len(set(lines))  # no operation twice
-    assert src.count("cos(") == 1 and src.count("sin(") == 1
+    loop, single = src.split("void one(")  # the two entry points, one body each
+    for part, row in ((loop, "G[j * 2 + 1]"), (single, "g[1]")):
+        lines = [ln.split("=", 1)[1] for ln in part.splitlines() if ln.strip().startswith("const double v")]
+        assert len(lines) == len(set(lines))  # no operation twice
+        assert part.count("cos(") == 1 and part.count("sin(") == 1
+        assert row in part
 
 
 @needs_cc
@@ -164,3 +167,113 @@ def test_compiled_kernels_are_cached_across_processes(tmp_path):
     mtimes = [p.stat().st_mtime_ns for p in tmp_path.rglob("*.so")]
     assert _child({}, tmp_path).startswith("True True True")
     assert [p.stat().st_mtime_ns for p in tmp_path.rglob("*.so")] == mtimes  # loaded, not rebuilt
+
+
+# ---- the per-step path: one query of one interval (the stream's segments)
+
+
+def _segments():
+    """A segment of every method and option the stream builds on floats, on coning samples
+    turning by 0.06, 1.4 and 7.1 rad per interval (base="auto" takes both of its forms)."""
+    from attitude_fmu.interpolation import BASES, TIMINGS
+    from attitude_fmu.interpolation._segment import build_segment
+
+    out = []
+    for scale in (25.0, 1.0, 0.2):
+        t = np.linspace(0.0, 6.0, 7) / scale
+        q, w = coning(t)
+        tl = t.tolist()
+        ql, wl = [tuple(r) for r in q.tolist()], [tuple(r) for r in w.tolist()]
+        variants = [("linear", {}, None), ("squad", {}, None), ("hermite", {}, wl)]
+        variants += [("slerp", {"timing": x}, wl) for x in TIMINGS]
+        variants += [("hermite", {"base": b}, wl) for b in BASES]
+        for m, opts, ww in variants:
+            for i in (0, 2, 5):
+                out.append(
+                    (
+                        f"{m} {opts} T={tl[1]:.3g} i={i}",
+                        build_segment(m, tl, ql, ww, i, **opts),
+                        tl[i],
+                        tl[i + 1],
+                    )
+                )
+    return out
+
+
+@needs_cc
+def test_a_compiled_segment_is_its_float_segment():
+    # the kernel runs the formula the float segment runs, operation for operation, with
+    # libm's sin/cos as math's: the same values to an ulp or two
+    from attitude_fmu.interpolation._segment import compiled
+
+    kinds = set()
+    for name, seg, a, b in _segments():
+        ev = compiled(seg)
+        assert ev is not seg, name
+        assert ev.ambiguous == seg.ambiguous and ev.coefficients() == seg.coefficients()
+        kinds.add(type(seg).__name__)
+        for x in np.linspace(a, b, 9).tolist() + [a - 0.3 * (b - a), b + 0.3 * (b - a)]:
+            (q1, w1), (q2, w2) = ev(x), seg(x)
+            assert type(q1[0]) is float and len(q1) == 4 and len(w1) == 3
+            np.testing.assert_allclose(q1, q2, rtol=0, atol=4e-16, err_msg=name)
+            np.testing.assert_allclose(w1, w2, rtol=1e-15, atol=1e-15 / (b - a), err_msg=name)
+    assert kinds == {"FormSegment", "TwoSidedSegment", "SquadSegment"}
+
+
+def test_a_callable_timing_keeps_the_float_segment():
+    from attitude_fmu.interpolation._segment import build_segment, compiled
+
+    t = [0.0, 1.0, 2.0]
+    q, _ = coning(np.array(t))
+    seg = build_segment("slerp", t, [tuple(r) for r in q.tolist()], None, 0, timing=lambda u: u * u)
+    assert compiled(seg) is seg
+
+
+_PREBUILT_CHILD = textwrap.dedent(
+    """
+    import os, sys, numpy as np
+    from attitude_fmu import _kernels, stream
+    from attitude_fmu.interpolation._segment import build_segment, compiled
+    from attitude_fmu.testing import coning
+    _kernels.PREBUILT = sys.argv[1]
+    if sys.argv[2] == "build":
+        _kernels.prebuild(stream.kernel_sources(), _kernels.PREBUILT)
+    _kernels.use_prebuilt_only()
+    t = [0.0, 0.5, 1.0, 1.5]
+    q, w = coning(np.array(t))
+    ql, wl = [tuple(r) for r in q.tolist()], [tuple(r) for r in w.tolist()]
+    out = []
+    for m in ("linear", "slerp", "hermite", "polynomial", "squad"):
+        seg = build_segment("hermite" if m == "polynomial" else m, t, ql, None if m == "linear" else wl, 1)
+        out.append(compiled(seg) is not seg)
+    print(_kernels.available(), out)
+    """
+)
+
+
+@needs_cc
+def test_prebuilt_kernels_only(tmp_path):
+    """After use_prebuilt_only (what the FMU does) kernels come from PREBUILT alone:
+    those prebuilt there run, and without them the floats do; nothing is compiled at run time."""
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    env = dict(os.environ, XDG_CACHE_HOME=str(cache))
+
+    def child(where, mode):
+        r = subprocess.run(
+            [sys.executable, "-c", _PREBUILT_CHILD, str(where), mode],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert r.returncode == 0, r.stderr
+        return r.stdout.strip()
+
+    assert child(tmp_path / "none", "run") == "False [False, False, False, False, False]"
+    assert child(tmp_path / "pre", "build") == "True [True, True, True, True, True]"
+    assert not any(cache.iterdir())  # the prebuild wrote PREBUILT only; the runs, nothing
+    built = sorted(p.name for p in (tmp_path / "pre").rglob("*.so"))
+    assert child(tmp_path / "pre", "run") == "True [True, True, True, True, True]"
+    assert sorted(p.name for p in (tmp_path / "pre").rglob("*.so")) == built
+    assert not any(cache.iterdir())

@@ -24,6 +24,7 @@ callers keep the numpy path: results are the same to rounding either way.
 
 from __future__ import annotations
 
+import array
 import ctypes
 import hashlib
 import math
@@ -42,7 +43,7 @@ import numpy as np
 
 from ._ops import FloatOps
 
-__all__ = ["Sym", "SymOps", "Untraceable", "kernel", "available"]
+__all__ = ["Sym", "SymOps", "Untraceable", "available", "evaluator", "kernel", "one", "prebuild", "source"]
 
 
 class Untraceable(Exception):
@@ -239,11 +240,15 @@ def _literal(x):
 
 
 def _c_source(tr, n_rows, outputs):
-    """C source of the loop: ``outputs`` (q0..q3, w0..w2 node indices) from the table's rows and ``tq``.
+    """C source of the two entry points computing ``outputs`` (q0..q3, w0..w2 node indices).
 
-    The table is read interval-major (``G[j * n_rows + r]``, the transpose of the
-    forms' (rows, intervals) layout): a query's interval data are a few adjacent
-    cache lines, which keeps the kernel fast when the intervals do not fit the caches.
+    ``kernel``: the loop over M queries, each reading its interval's rows of the
+    table interval-major (``G[j * n_rows + r]``, the transpose of the forms'
+    (rows, intervals) layout: a query's interval data are a few adjacent cache
+    lines, which keeps the loop fast when the intervals do not fit the caches)
+    and writing C-ordered (M, 4) and (M, 3) outputs. ``one``: one query from
+    one interval's column ``g`` (the per-step path of the stream), the 7
+    outputs into ``out``. Both run the same straight-line body.
     """
     live = set()
     stack = list(outputs)
@@ -255,26 +260,30 @@ def _c_source(tr, n_rows, outputs):
         op, *args = tr.nodes[k]
         if op not in ("const", "in"):
             stack.extend(args)
-    body = []
-    for k in sorted(live):
-        op, *a = tr.nodes[k]
-        if op == "const":
-            e = _literal(a[0])
-        elif op == "in":
-            e = "tq" if a[0] < 0 else f"G[j * {n_rows} + {a[0]}]"
-        elif op in _C_BIN:
-            e = f"v{a[0]} {op} v{a[1]}"
-        elif op == "neg":
-            e = f"-v{a[0]}"
-        elif op == "!":
-            e = f"!v{a[0]}"
-        elif op == "?":
-            e = f"v{a[0]} ? v{a[1]} : v{a[2]}"
-        elif op in _C_FUN:
-            e = f"{op}({', '.join(f'v{x}' for x in a)})"
-        else:  # pragma: no cover - every op SymOps records is printed above
-            raise Untraceable(op)
-        body.append(f"        const double v{k} = {e};")
+
+    def body(row):
+        lines = []
+        for k in sorted(live):
+            op, *a = tr.nodes[k]
+            if op == "const":
+                e = _literal(a[0])
+            elif op == "in":
+                e = "tq" if a[0] < 0 else row(a[0])
+            elif op in _C_BIN:
+                e = f"v{a[0]} {op} v{a[1]}"
+            elif op == "neg":
+                e = f"-v{a[0]}"
+            elif op == "!":
+                e = f"!v{a[0]}"
+            elif op == "?":
+                e = f"v{a[0]} ? v{a[1]} : v{a[2]}"
+            elif op in _C_FUN:
+                e = f"{op}({', '.join(f'v{x}' for x in a)})"
+            else:  # pragma: no cover - every op SymOps records is printed above
+                raise Untraceable(op)
+            lines.append(f"        const double v{k} = {e};")
+        return lines
+
     stores = [f"        Q[4 * m + {i}] = v{k};" for i, k in enumerate(outputs[:4])]
     stores += [f"        W[3 * m + {i}] = v{k};" for i, k in enumerate(outputs[4:])]
     return "\n".join(
@@ -289,8 +298,16 @@ def _c_source(tr, n_rows, outputs):
             "    for (int64_t m = 0; m < M; ++m) {",
             "        const int64_t j = idx[m];",
             "        const double tq = TQ[m];",
-            *body,
+            *body(lambda r: f"G[j * {n_rows} + {r}]"),
             *stores,
+            "    }",
+            "}",
+            "",
+            "void one(const double *g, double tq, double *out)",
+            "{",
+            "    {",
+            *body(lambda r: f"g[{r}]"),
+            *[f"        out[{i}] = v{k};" for i, k in enumerate(outputs)],
             "    }",
             "}",
             "",
@@ -315,10 +332,38 @@ _ARGTYPES = [
 ]
 
 
+def _tag():
+    return f"kernels-{sys.implementation.cache_tag}-{sys.platform}-{platform.machine()}"
+
+
+def _platform():
+    # a kernel calls libm only: any Python of the platform loads it
+    return f"{sys.platform}-{platform.machine()}"
+
+
 def _cache_dir():
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    tag = f"kernels-{sys.implementation.cache_tag}-{sys.platform}-{platform.machine()}"
-    return os.path.join(base, "attitude_fmu", tag)
+    return os.path.join(base, "attitude_fmu", _tag())
+
+
+#: Kernels compiled ahead of time, beside this module (the FMU ships its
+#: kernels there: :func:`prebuild`); looked up before the cache.
+PREBUILT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "_prebuilt")
+
+#: Whether a kernel missing from :data:`PREBUILT` and the cache is compiled
+#: (:func:`use_prebuilt_only` turns it off: the FMU never runs a compiler).
+_COMPILE = True
+
+
+def use_prebuilt_only():
+    """Use the kernels of :data:`PREBUILT` only: never compile, never touch the cache.
+
+    The FMU calls it on its own copy of the library: it runs its shipped kernels
+    where they load and the float or numpy path elsewhere, and starts no
+    compiler and writes no file in the host's process.
+    """
+    global _COMPILE
+    _COMPILE = False
 
 
 def _compiler():
@@ -334,49 +379,72 @@ def _compiler():
 
 
 def available():
-    """Whether kernels can be used here (a C compiler, and not ``ATTITUDE_FMU_NO_CC``)."""
-    return not _BROKEN and not os.environ.get("ATTITUDE_FMU_NO_CC") and _compiler() is not None
+    """Whether kernels can be used here: not ``ATTITUDE_FMU_NO_CC``, and a C compiler or
+    (after :func:`use_prebuilt_only`) a directory of prebuilt kernels for this platform."""
+    if _BROKEN or os.environ.get("ATTITUDE_FMU_NO_CC"):
+        return False
+    if not _COMPILE:
+        return os.path.isdir(os.path.join(PREBUILT, _platform()))
+    return _compiler() is not None
+
+
+def _key(src):
+    return "k" + hashlib.sha256(src.encode()).hexdigest()[:24]
+
+
+def _compile(src, so, cc):
+    """Compile ``src`` into the shared library ``so`` (atomically); False when ``cc`` fails."""
+    d = os.path.dirname(so)
+    os.makedirs(d, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=d) as tmp:
+        c = os.path.join(tmp, "k.c")
+        out = os.path.join(tmp, "k.so")
+        with open(c, "w") as f:
+            f.write(src)
+        cmd = [*cc, "-O2", "-shared", "-fPIC", "-ffp-contract=off", "-fno-math-errno"]
+        r = subprocess.run([*cmd, "-o", out, c, "-lm"], capture_output=True, text=True)
+        if r.returncode != 0:
+            return r.stderr.strip()[:300] or f"exit status {r.returncode}"
+        os.replace(out, so)  # atomic: a concurrent process sees all of it or none
+    return None
 
 
 def _load(src):
+    """The loaded library of ``src`` (prebuilt, cached or compiled now), or None."""
     global _BROKEN
-    key = hashlib.sha256(src.encode()).hexdigest()[:24]
+    key = _key(src)
     with _LOCK:
-        fn = _LOADED.get(key)
-        if fn is not None:
-            return fn
-        d = _cache_dir()
-        so = os.path.join(d, f"k{key}.so")
+        lib = _LOADED.get(key)
+        if lib is not None:
+            return lib
+        so = os.path.join(PREBUILT, _platform(), f"{key}.so")
+        if not os.path.exists(so):
+            if not _COMPILE:
+                return None
+            so = os.path.join(_cache_dir(), f"{key}.so")
         if not os.path.exists(so):
             cc = _compiler()
             if cc is None:
                 return None
-            os.makedirs(d, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=d) as tmp:
-                c = os.path.join(tmp, "k.c")
-                out = os.path.join(tmp, "k.so")
-                with open(c, "w") as f:
-                    f.write(src)
-                cmd = [*cc, "-O2", "-shared", "-fPIC", "-ffp-contract=off", "-fno-math-errno"]
-                r = subprocess.run([*cmd, "-o", out, c, "-lm"], capture_output=True, text=True)
-                if r.returncode != 0:
-                    _BROKEN = True
-                    warnings.warn(
-                        f"attitude_fmu: the C compiler {' '.join(cc)} failed on a kernel "
-                        f"({r.stderr.strip()[:300]}); batch evaluation stays on numpy "
-                        "(the same results, about half the speed). Set ATTITUDE_FMU_NO_CC=1 "
-                        "to skip the attempt.",
-                        RuntimeWarning,
-                        stacklevel=4,
-                    )
-                    return None
-                os.replace(out, so)  # atomic: a concurrent process sees all of it or none
+            why = _compile(src, so, cc)
+            if why is not None:
+                _BROKEN = True
+                warnings.warn(
+                    f"attitude_fmu: the C compiler {' '.join(cc)} failed on a kernel "
+                    f"({why}); evaluation stays on numpy and floats "
+                    "(the same results, about half the speed). Set ATTITUDE_FMU_NO_CC=1 "
+                    "to skip the attempt.",
+                    RuntimeWarning,
+                    stacklevel=4,
+                )
+                return None
         lib = ctypes.CDLL(so)
-        fn = lib.kernel
-        fn.argtypes = _ARGTYPES
-        fn.restype = None
-        _LOADED[key] = fn
-        return fn
+        lib.kernel.argtypes = _ARGTYPES
+        lib.kernel.restype = None
+        lib.one.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_void_p]
+        lib.one.restype = None
+        _LOADED[key] = lib
+        return lib
 
 
 class Kernel:
@@ -404,16 +472,14 @@ class Kernel:
         )
 
 
-def kernel(formula, n_rows):
-    """The compiled kernel of ``formula(G, tq, ops) -> (q, rq, w, rw)`` over a table of ``n_rows``.
+def source(formula, n_rows):
+    """The C source of ``formula(G, tq, ops) -> (q, rq, w, rw)`` over a table of ``n_rows``,
+    or None when it cannot be traced.
 
     ``formula`` is called once with :class:`SymOps` and traced components (the
-    table's rows and the query time); the kernel computes, per query,
-    ``q * rq`` and ``w * rw`` into C-ordered (M, 4) and (M, 3) outputs. None
-    when kernels are unavailable or the formula cannot be traced.
+    table's rows and the query time); the kernel computes ``q * rq`` and
+    ``w * rw``.
     """
-    if not available():
-        return None
     tr = _Trace()
     G = [tr.node("in", r) for r in range(n_rows)]
     tq = tr.node("in", -1)
@@ -423,11 +489,90 @@ def kernel(formula, n_rows):
         outs += [_arg(tr, c if isinstance(rw, float) and rw == 1.0 else c * rw) for c in w]
     except Untraceable:
         return None
-    src = _c_source(tr, n_rows, outs)
+    return _c_source(tr, n_rows, outs)
+
+
+def kernel(formula, n_rows):
+    """The compiled kernel of ``formula(G, tq, ops) -> (q, rq, w, rw)`` over a table of ``n_rows``
+    (:func:`source`): per query, ``q * rq`` and ``w * rw`` into C-ordered (M, 4) and (M, 3)
+    outputs. None when kernels are unavailable or the formula cannot be traced.
+    """
+    if not available():
+        return None
+    src = source(formula, n_rows)
+    if src is None:
+        return None
     try:
-        fn = _load(src)
+        lib = _load(src)
     except OSError:  # no writable cache, a library that does not load: numpy it is
         global _BROKEN
         _BROKEN = True
         return None
-    return None if fn is None else Kernel(fn, n_rows, src)
+    return None if lib is None else Kernel(lib.kernel, n_rows, src)
+
+
+#: Per-query entry points by the caller's key of the formula's structure (None: none here).
+_ONE: dict[object, object] = {}
+
+
+def one(key, make_formula, n_rows):
+    """The single-query entry point of a formula's kernel: ``f(g, tq, out)`` (``g``: the
+    address of one interval's ``n_rows`` doubles, ``out``: of 7 doubles), or None.
+
+    ``key`` names the formula's structure (every formula of one key gives the same
+    source); ``make_formula()`` returns the formula, called once per key and process
+    (then traced).
+    """
+    try:
+        return _ONE[key]
+    except KeyError:
+        pass
+    fn = None
+    if available():
+        src = source(make_formula(), n_rows)
+        if src is not None:
+            try:
+                lib = _load(src)
+            except OSError:
+                lib = None
+            fn = None if lib is None else lib.one
+    _ONE[key] = fn
+    return fn
+
+
+_ZEROS = array.array("d", bytes(56))
+
+
+def evaluator(fn, column):
+    """``ev(t) -> (q, w)`` float tuples from the single-query entry point ``fn`` (:func:`one`)
+    on one interval's ``column`` of floats: the per-step path of the stream."""
+    g = array.array("d", column)
+    out = array.array("d", _ZEROS)
+    ga, oa = g.buffer_info()[0], out.buffer_info()[0]
+    tolist = out.tolist
+
+    def ev(t):
+        fn(ga, t, oa)
+        o = tolist()
+        return (o[0], o[1], o[2], o[3]), (o[4], o[5], o[6])
+
+    ev.keep = g  # the column lives as long as the evaluator (``out`` is held by ``tolist``)
+    return ev
+
+
+def prebuild(sources, dest):
+    """Compile C ``sources`` (:func:`source`) into ``dest`` as :data:`PREBUILT` lays them out.
+
+    Returns the paths written. Raises RuntimeError when no compiler works.
+    """
+    cc = _compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler found ($CC, the one Python was built with, cc, gcc)")
+    out = []
+    for src in dict.fromkeys(sources):
+        so = os.path.join(dest, _platform(), f"{_key(src)}.so")
+        why = _compile(src, so, cc)
+        if why is not None:
+            raise RuntimeError(f"the C compiler {' '.join(cc)} failed on a kernel: {why}")
+        out.append(so)
+    return out

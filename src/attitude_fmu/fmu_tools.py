@@ -410,6 +410,9 @@ def build_fmu(dest="dist", *, source=None) -> Path:
     itself, or another build of the FMU, does not change what the FMU runs.
     numpy comes from the host's interpreter. The Linux binary is the C front
     ``fmu/shim/attitude_shim.c`` (compiled here with gcc) over pythonfmu's.
+    The compiled kernels of the stream's per-step evaluation
+    (:func:`attitude_fmu.stream.kernel_sources`) ship in the private package;
+    the FMU never compiles at run time.
 
     Parameters
     ----------
@@ -442,6 +445,7 @@ def build_fmu(dest="dist", *, source=None) -> Path:
         stage = tmp / "stage"
         stage.mkdir()
         loader, private_dir, tag, runtime = _stage_sources(stage, script, package, version)
+        _prebuild_kernels(stage, private_dir.name)
         fmu = pythonfmu_build(
             loader, tmp / "out", *_BUILD_OPTIONS, str(private_dir), cwd=tmp, name="Attitude"
         )
@@ -451,6 +455,25 @@ def build_fmu(dest="dist", *, source=None) -> Path:
         _finish_fmu(fmu, partial, shim, tmp, runtime)
         os.replace(partial, out)
     return out
+
+
+def _prebuild_kernels(stage: Path, private: str) -> None:
+    """Compile the kernels of the stream's float segments into the staged private package.
+
+    Traced by the staged copy itself (a subprocess importing ``private`` from
+    ``stage``), so they are the kernels of the code the FMU ships:
+    ``resources/<private>/_prebuilt/<platform>/k<hash>.so``, found by the FMU's
+    copy of :mod:`attitude_fmu._kernels` by the hash of the source it traces.
+    """
+    code = (
+        "import sys\n"
+        f"sys.path.insert(0, {str(stage)!r})\n"
+        f"from {private} import _kernels, stream\n"
+        "_kernels.prebuild(stream.kernel_sources(), _kernels.PREBUILT)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], cwd=str(stage), capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"compiling the FMU's kernels failed:\n{proc.stderr[-3000:]}")
 
 
 def pythonfmu_build(script, dest, *options, cwd=None, name=None) -> Path:

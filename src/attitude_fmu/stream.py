@@ -10,7 +10,9 @@ attitude and body rate at communication time ``t``?" with the output of
   segment per interval, built from the samples of the method's window
   (:func:`attitude_fmu.interpolation._segment.build_segment`: the kernels of
   the batch Interpolator run on floats) when the interval is first needed
-  (tens of us) and then called with plain floats every step; ``polynomial``
+  (tens of us) and then evaluated every step by its form's compiled kernel
+  (:func:`~attitude_fmu.interpolation._segment.compiled`: ~2 us, the same
+  values as the float evaluation) where there is one, else on plain floats; ``polynomial``
   of degree 5 or more builds an :class:`~attitude_fmu.interpolation.Interpolator`
   on the buffer, once per arriving sample (0.1-0.6 ms);
 - past the newest sample: propagated from that sample with its rate (the exact
@@ -67,7 +69,7 @@ from . import interpolation as _interp
 from ._checks import ArgumentTypeError, as_array, as_scalar
 from .interpolation._extrapolate import PROPAGATION_STEP, DynamicsSegment
 from .interpolation._registry import _check_base, _check_intervals, _check_turns
-from .interpolation._segment import build_segment
+from .interpolation._segment import build_segment, compiled
 
 __all__ = [
     "METHODS",
@@ -858,6 +860,45 @@ class SampleStream:
         return q, w
 
 
+def kernel_sources():
+    """The C sources of every kernel the stream's float segments can run (:func:`compiled`).
+
+    One segment of each method the stream builds on floats, with each of its
+    options (slerp's timings, the bases of hermite and polynomial), on samples
+    turning by a fraction of a turn and by more than one turn per interval (the
+    two forms ``base="auto"`` chooses between), traced into its kernel's source.
+    The FMU's build compiles them into the FMU (:func:`attitude_fmu._kernels.prebuild`).
+    """
+    from . import _kernels
+
+    variants = []
+    for m, spec in _interp.METHODS.items():
+        if not spec.build_on_floats:
+            continue
+        if m == "slerp":
+            variants += [(m, {"timing": x}) for x in _interp.TIMINGS]
+        elif m in _BASED:
+            variants += [(m, {"base": b}) for b in _interp.BASES]
+        else:
+            variants.append((m, {}))
+    t = [0.0, 1.0, 2.0, 3.0, 4.0]
+    out = []
+    for rate in (0.3, 7.5):  # rad/s: 0.3 and 7.5 rad per interval
+        w = [(0.2 * rate, -0.1 * rate, rate) for _ in t]
+        q = [S.qexp((0.5 * x * w[0][0], 0.5 * x * w[0][1], 0.5 * x * w[0][2])) for x in t]
+        w = [(a + 0.01 * k, b, c) for k, (a, b, c) in enumerate(w)]  # rates off the spin: a base to solve
+        for m, opts in variants:
+            rates = w if _interp.uses_rates(m, opts.get("timing", "linear")) else None
+            seg = build_segment("hermite" if m == "polynomial" else m, t, q, rates, 1, **opts)
+            spec = getattr(seg, "kernel_spec", None)
+            spec = None if spec is None else spec()
+            if spec is not None:
+                src = _kernels.source(spec[2](), len(spec[1]))
+                if src is not None:
+                    out.append(src)
+    return list(dict.fromkeys(out))
+
+
 class _BufferSegments:
     """Interval segments of the stream's buffer, built on floats when first asked for.
 
@@ -892,7 +933,7 @@ class _BufferSegments:
 
     def _build(self, rs, j):
         t, q, w = zip(*rs)
-        return build_segment(self._method, t, q, w if self._rates else None, j, **self._opts)
+        return compiled(build_segment(self._method, t, q, w if self._rates else None, j, **self._opts))
 
     def _store(self, key, seg):
         cache = self._cache
@@ -1031,7 +1072,7 @@ class _TableSegment:
             t = self.t[lo : hi + 1].tolist()
             q = [tuple(r) for r in self.q[lo : hi + 1].tolist()]
             w = None if self.w is None else [tuple(r) for r in self.w[lo : hi + 1].tolist()]
-            seg = build_segment(self._method, t, q, w, i - lo, **self._opts)
+            seg = compiled(build_segment(self._method, t, q, w, i - lo, **self._opts))
             self._cache[i] = seg
             return seg
         b = i // self.BLOCK

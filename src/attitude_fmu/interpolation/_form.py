@@ -119,41 +119,17 @@ def stack(rows, K):
     return np.array([[np.broadcast_to(c, (K,)) for c in row] for row in rows])
 
 
-class _Form:
-    """The form over K intervals: :func:`form_coeffs` on arrays.
+class _FormShape:
+    """What the layout of a form's table column and its evaluation depend on.
 
-    ``A`` (4 components or None), ``phi`` (3), ``p`` (rows of 4), each
-    component a float or a (K,) array; ``timing`` as for :func:`form_eval`
-    (``F`` components floats or (K,) arrays). Everything an evaluation reads
-    is one table (F, K), so a block of queries gathers its intervals' data
-    with one ``take``.
+    ``n`` polynomial rows, ``pb`` (the rotation part is there), ``tim_rows``
+    (which timing coefficients are per interval, in the table; None: none),
+    ``timing`` (the constants of the others) and ``normalize``.
     """
 
-    def __init__(self, t0, T, A, phi, p, normalize=True, timing=None):
-        K = len(T)
-        self.normalize = normalize
-        PA, PB, th, V1 = form_coeffs(A, phi, p, ArrayOps)
-        n = len(PA)
-        rows = [
-            np.asarray(t0, dtype=float)[None],
-            np.asarray(T, dtype=float)[None],
-            stack(PA, K).reshape(4 * n, K),
-        ]
-        self._pb = PB is not None
-        if self._pb:
-            rows += [
-                np.broadcast_to(th, (K,))[None],
-                stack(PB, K).reshape(4 * n, K),
-                stack(V1, K).reshape(3 * (2 * n - 1), K),
-            ]
-        # per-interval time-polynomial coefficients join the table; constants stay floats
-        self._tim_rows = None
-        if timing is not None and timing[0] == "poly":
-            self._tim_rows = [np.ndim(f) != 0 for f in timing[1]]
-            rows += [np.asarray(f, dtype=float)[None] for f in timing[1] if np.ndim(f) != 0]
-        self.timing = timing
-        self._G = np.ascontiguousarray(np.concatenate(rows, axis=0))
-        self._n = n
+    def __init__(self, n, pb, tim_rows, timing, normalize):
+        self._n, self._pb, self._tim_rows = n, pb, tim_rows
+        self.timing, self.normalize = timing, normalize
 
     def _split(self, G, ops=ArrayOps):
         """(t0, T, PA, theta, PB, V1, timing) of a gathered table (F, B) or column, in ``ops``' layout."""
@@ -186,6 +162,41 @@ class _Form:
         t0, T, PA, theta, PB, V1, tim = self._split(G, ops)
         q, w = form_eval(PA, PB, theta, V1, tim, self.normalize, (tq - t0) / T, T, ops)
         return q, 1.0, w, 1.0
+
+
+class _Form(_FormShape):
+    """The form over K intervals: :func:`form_coeffs` on arrays.
+
+    ``A`` (4 components or None), ``phi`` (3), ``p`` (rows of 4), each
+    component a float or a (K,) array; ``timing`` as for :func:`form_eval`
+    (``F`` components floats or (K,) arrays). Everything an evaluation reads
+    is one table (F, K), so a block of queries gathers its intervals' data
+    with one ``take``.
+    """
+
+    def __init__(self, t0, T, A, phi, p, normalize=True, timing=None):
+        K = len(T)
+        PA, PB, th, V1 = form_coeffs(A, phi, p, ArrayOps)
+        n = len(PA)
+        rows = [
+            np.asarray(t0, dtype=float)[None],
+            np.asarray(T, dtype=float)[None],
+            stack(PA, K).reshape(4 * n, K),
+        ]
+        self._pb = PB is not None
+        if self._pb:
+            rows += [
+                np.broadcast_to(th, (K,))[None],
+                stack(PB, K).reshape(4 * n, K),
+                stack(V1, K).reshape(3 * (2 * n - 1), K),
+            ]
+        # per-interval time-polynomial coefficients join the table; constants stay floats
+        self._tim_rows = None
+        if timing is not None and timing[0] == "poly":
+            self._tim_rows = [np.ndim(f) != 0 for f in timing[1]]
+            rows += [np.asarray(f, dtype=float)[None] for f in timing[1] if np.ndim(f) != 0]
+        self._G = np.ascontiguousarray(np.concatenate(rows, axis=0))
+        super().__init__(n, self._pb, self._tim_rows, timing, normalize)
 
     def segment(self, i):
         t0, T, PA, theta, PB, V1, tim = self._split(self._G[:, i : i + 1])
@@ -260,3 +271,27 @@ class FormSegment:
         if self.timing is not None and self.timing[0] == "poly":
             out.extend(self.timing[1])
         return out
+
+    def kernel_spec(self):
+        """``(key, column, make_formula)`` for :func:`attitude_fmu._kernels.one`: this
+        segment's column of the table of a form of its shape (every timing coefficient in
+        the column) and that form's formula; None for a timing given as callables (not
+        traceable)."""
+        tim = self.timing
+        if tim is not None and tim[0] != "poly":
+            return None
+        n, pb = len(self.pa), self.pb is not None
+        col = [self.t0, self.T]
+        for r in self.pa:
+            col.extend(r)
+        if pb:
+            col.append(self.theta)
+            for rows in (self.pb, self.v1):
+                for r in rows:
+                    col.extend(r)
+        tim_rows = None
+        if tim is not None:
+            col.extend(tim[1])
+            tim_rows = (True,) * len(tim[1])
+        nz = self.normalize
+        return ("form", n, pb, tim_rows, nz), col, lambda: _FormShape(n, pb, tim_rows, tim, nz).formula

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 
+from .. import _kernels
 from .._ops import FloatOps
 from ._branches import branch
 from ._registry import METHODS, builder, check_turn, window
@@ -86,3 +87,26 @@ def _plan(method, degree, rates):
         )
     d = METHODS[method].stream_degree if degree is None else degree
     return (make, d, *window(method, d, rates))
+
+
+def compiled(seg):
+    """``seg`` evaluated by its form's compiled kernel: ``ev(t) -> (q, w)`` tuples, with
+    ``ev.ambiguous`` and ``ev.coefficients`` of ``seg``; ``seg`` itself where there is no
+    kernel (no compiler and none prebuilt, ``ATTITUDE_FMU_NO_CC``, a callable timing).
+
+    The kernel runs the formula the segment runs on floats, operation for operation
+    (:mod:`attitude_fmu._kernels`): the same values, in about a fifth of the time.
+    """
+    spec = getattr(seg, "kernel_spec", None)
+    spec = None if spec is None else spec()
+    if spec is None:
+        return seg
+    key, column, make_formula = spec
+    fn = _kernels.one(key, make_formula, len(column))
+    if fn is None:
+        return seg
+    ev = _kernels.evaluator(fn, column)
+    ev.ambiguous = seg.ambiguous
+    ev.coefficients = seg.coefficients
+    ev.segment = seg
+    return ev

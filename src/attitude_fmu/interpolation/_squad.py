@@ -167,11 +167,12 @@ class _Squad:
     def _split(G):
         return G[0], G[1], (G[2], G[3], G[4:8], G[8:12], G[12:28], G[28:31])
 
-    def formula(self, G, tq, ops):
+    @staticmethod
+    def formula(G, tq, ops):
         """One query's ``(q, 1, w, 1)`` from its interval's table column ``G`` (components) and
         time ``tq``: the one evaluation, on arrays of queries here and traced into a fused
         kernel by :mod:`attitude_fmu._kernels`."""
-        t0, T, rec = self._split(G)
+        t0, T, rec = _Squad._split(G)
         q, w = squad_eval(*rec, (tq - t0) / T, T, ops)
         return q, 1.0, w, 1.0
 
@@ -205,6 +206,10 @@ def build_segment(method, t, qs, phis, w, i, j, options):
     return SquadSegment(t0, T, squad_record(A, phi, a, psi, FloatOps))
 
 
+def _formula():
+    return _Squad.formula
+
+
 class SquadSegment:
     """squad on one interval on Python floats: ``seg(t) -> (q, w)`` tuples (:func:`squad_eval`)."""
 
@@ -219,6 +224,11 @@ class SquadSegment:
         return squad_eval(*self.rec, (float(t) - self.t0) / T, T, FloatOps)
 
     def coefficients(self):
-        """Every float the segment evaluates (for a finiteness check)."""
+        """Every float the segment evaluates (for a finiteness check): its column of the
+        form's table, in the table's order."""
         th1, th2, A, Ae1, P, phi = self.rec
         return [self.t0, self.T, th1, th2, *A, *Ae1, *P, *phi]
+
+    def kernel_spec(self):
+        """``(key, column, make_formula)`` for :func:`attitude_fmu._kernels.one`."""
+        return ("squad",), self.coefficients(), _formula

@@ -44,6 +44,7 @@ same :func:`choose`, :func:`residual_nodes`, :func:`form_constants` and
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -576,12 +577,7 @@ class TwoSidedForm:
         """One query's ``(q, r, wT, s)`` (attitude ``q r``, rate ``wT s``) from its interval's
         table column ``G`` (components) and time ``tq``: the one evaluation, on arrays of
         queries here and traced into a fused kernel by :mod:`attitude_fmu._kernels`."""
-        n = self._n
-        T = G[1]
-        u = (tq - G[0]) / T
-        pa, da = ops.horner_d(ops.rows(G, 2, n, 4), u)
-        q, r, wT, n2 = combine(tuple(pa), tuple(da), u, self._split(G[2 + 4 * n :]), self.normalize, ops)
-        return q, r, wT, 1.0 / (n2 * T)
+        return _formula(self._n, self.normalize, G, tq, ops)
 
     def segment(self, i):
         """Plain-float evaluator of interval ``i``."""
@@ -595,6 +591,15 @@ class TwoSidedForm:
             self._split(col[2 + 4 * n :].tolist()),
             self.normalize,
         )
+
+
+def _formula(n, normalize, G, tq, ops):
+    """:meth:`TwoSidedForm.formula` of a form with ``n`` polynomial rows."""
+    T = G[1]
+    u = (tq - G[0]) / T
+    pa, da = ops.horner_d(ops.rows(G, 2, n, 4), u)
+    q, r, wT, n2 = combine(tuple(pa), tuple(da), u, TwoSidedForm._split(G[2 + 4 * n :]), normalize, ops)
+    return q, r, wT, 1.0 / (n2 * T)
 
 
 class TwoSidedSegment:
@@ -617,13 +622,20 @@ class TwoSidedSegment:
         return (q[0] * r, q[1] * r, q[2] * r, q[3] * r), (wT[0] / den, wT[1] / den, wT[2] / den)
 
     def coefficients(self):
-        """Every float the segment evaluates (for a finiteness check)."""
+        """Every float the segment evaluates (for a finiteness check): its column of the
+        form's table, in the table's order."""
         out = [self.t0, self.T]
         for r in self.pa:
             out.extend(r)
         for c in self.consts:
             out.extend(c if isinstance(c, tuple) else (c,))
         return out
+
+    def kernel_spec(self):
+        """``(key, column, make_formula)`` for :func:`attitude_fmu._kernels.one`: this
+        interval's column of its form's table, and the form's formula."""
+        n, nz = len(self.pa), self.normalize
+        return ("two_sided", n, nz), self.coefficients(), lambda: functools.partial(_formula, n, nz)
 
 
 # --------------------------------------------------------------------------
