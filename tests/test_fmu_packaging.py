@@ -467,8 +467,9 @@ os.environ["XDG_CACHE_HOME"] = cache  # where a compile would land
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
+import shutil
 path = {fmu!r}
-d = extract(path)
+first = d = extract(path)
 md = read_model_description(path)
 vr = {{v.name: v.valueReference for v in md.modelVariables}}
 ins = [vr["sample.q[%d]" % i] for i in range(1, 5)] + [vr["sample.w[%d]" % i] for i in range(1, 4)]
@@ -512,13 +513,16 @@ for method, opt, value in {variants!r}:
         worst[key] = max(worst.get(key, 0.0), e)
     s.terminate()
     s.freeInstance()
-module = open(os.path.join(d, "resources", "slavemodule.txt")).read().strip()
+    if d == first:  # the folder the FMU's modules came from goes away (as fmpy's does)
+        module = open(os.path.join(d, "resources", "slavemodule.txt")).read().strip()
+        shutil.rmtree(first)
+        d = extract(path)
 K = sys.modules["_attitude_fmu_" + module.split("_", 1)[1] + "._kernels"]
 print("RESULT", json.dumps({{
     "compile": K._COMPILE,
     "used": sorted(repr(k) for k, fn in K._ONE.items() if fn is not None),
     "missing": sorted(repr(k) for k, fn in K._ONE.items() if fn is None),
-    "loaded": sorted(os.path.relpath(lib._name, d) for lib in K._LOADED.values()),
+    "loaded": sorted(lib._name for lib in K._LOADED.values()),
     "cache": glob.glob(os.path.join(cache, "**"), recursive=True),
     "worst": worst,
 }}))
@@ -530,7 +534,9 @@ def test_the_fmu_runs_the_kernels_it_ships_and_compiles_nothing(fmu):
 
     The FMU's copy of the library loads the kernels shipped under
     resources/<private>/_prebuilt/ (compiled by build_fmu from the shipped code
-    itself) and never starts a compiler or writes the host's cache.
+    itself) and never starts a compiler or writes the host's cache; the
+    instances after the first find them after the folder of the first is
+    deleted (fmpy deletes its extraction folder after a run).
     """
     from attitude_fmu.interpolation import BASES, TIMINGS
 

@@ -364,6 +364,18 @@ def use_prebuilt_only():
     """
     global _COMPILE
     _COMPILE = False
+    # loaded now: a host may delete the folder they are in (fmpy removes its extraction
+    # folder after a run) while this module, shared by later instances, lives on
+    d = os.path.join(PREBUILT, _platform())
+    names = sorted(os.listdir(d)) if os.path.isdir(d) else []
+    with _LOCK:
+        for name in names:
+            key, ext = os.path.splitext(name)
+            if ext == ".so" and key not in _LOADED:
+                try:
+                    _LOADED[key] = _open(os.path.join(d, name))
+                except OSError:  # another platform's, a damaged file: that kernel is not used
+                    pass
 
 
 def _compiler():
@@ -384,7 +396,7 @@ def available():
     if _BROKEN or os.environ.get("ATTITUDE_FMU_NO_CC"):
         return False
     if not _COMPILE:
-        return os.path.isdir(os.path.join(PREBUILT, _platform()))
+        return bool(_LOADED) or os.path.isdir(os.path.join(PREBUILT, _platform()))
     return _compiler() is not None
 
 
@@ -438,13 +450,17 @@ def _load(src):
                     stacklevel=4,
                 )
                 return None
-        lib = ctypes.CDLL(so)
-        lib.kernel.argtypes = _ARGTYPES
-        lib.kernel.restype = None
-        lib.one.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_void_p]
-        lib.one.restype = None
-        _LOADED[key] = lib
+        lib = _LOADED[key] = _open(so)
         return lib
+
+
+def _open(so):
+    lib = ctypes.CDLL(so)
+    lib.kernel.argtypes = _ARGTYPES
+    lib.kernel.restype = None
+    lib.one.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_void_p]
+    lib.one.restype = None
+    return lib
 
 
 class Kernel:
