@@ -277,3 +277,29 @@ def test_prebuilt_kernels_only(tmp_path):
     assert child(tmp_path / "pre", "run") == "True [True, True, True, True, True]"
     assert sorted(p.name for p in (tmp_path / "pre").rglob("*.so")) == built
     assert not any(cache.iterdir())
+
+
+@needs_cc
+@pytest.mark.parametrize("uniform", [True, False])
+def test_the_kernel_finds_each_querys_interval_as_the_interpolator_does(uniform):
+    # a formula that outputs its interval's index: the loop's lookup (idx=None) against
+    # Interpolator._locate, on sorted, shuffled and sample-time queries, both ends included
+    def formula(G, tq, ops):
+        return (G[0], tq, 0.0 * tq, 0.0 * tq), 1.0, (0.0 * tq, 0.0 * tq, 0.0 * tq), 1.0
+
+    k = _kernels.kernel(formula, 1)
+    rng = np.random.default_rng(3)
+    N = 1001
+    t = np.linspace(-5.0, 5.0, N) if uniform else np.cumsum(rng.uniform(0.01, 1.0, N))
+    q, w = coning(t)
+    itp = Interpolator(t, q, w, "hermite")
+    assert (itp._step is not None) == uniform
+    GT = np.arange(N - 1, dtype=float)[:, None].copy()
+    tq = np.concatenate([rng.uniform(t[0], t[-1], 3000), t, np.nextafter(t, -np.inf)[1:], [t[-1]] * 3])
+    for order in (np.argsort(tq), rng.permutation(tq.size)):
+        x = tq[order]
+        qo, wo = np.empty((x.size, 4)), np.empty((x.size, 3))
+        k(GT, None, x, qo, wo, t, itp._step)
+        want = itp._locate(x)
+        assert np.array_equal(qo[:, 0], want.astype(float))
+        assert np.all(t[want] <= x) and np.all((x < t[want + 1]) | (want == N - 2))

@@ -292,12 +292,14 @@ def _c_source(tr, n_rows, outputs):
             "#include <math.h>",
             "#include <stdint.h>",
             f"/* {n_rows} table rows */",
+            _LOCATE,
             "void kernel(const double *G, int64_t K, const int64_t *idx, const double *TQ,",
-            "            int64_t M, double *Q, double *W)",
+            "            int64_t M, double *Q, double *W, const double *T, double inv_step)",
             "{",
+            "    int64_t j = 0;",
             "    for (int64_t m = 0; m < M; ++m) {",
-            "        const int64_t j = idx[m];",
             "        const double tq = TQ[m];",
+            "        j = idx ? idx[m] : locate(T, K, tq, j, inv_step);",
             *body(lambda r: f"G[j * {n_rows} + {r}]"),
             *stores,
             "    }",
@@ -315,6 +317,33 @@ def _c_source(tr, n_rows, outputs):
     )
 
 
+#: The interval of a query time in C: ``i`` with ``T[i] <= x < T[i+1]`` (the
+#: last interval for ``x = T[K]``; queries are within ``[T[0], T[K]]``), what
+#: ``Interpolator._locate`` gives: the interval of the query before first (O(1) for
+#: sorted queries), then the uniform grid's guess (``inv_step > 0``), then bisection.
+_LOCATE = """static int64_t locate(const double *T, int64_t K, double x, int64_t j, double inv_step)
+{
+    if (T[j] <= x && (x < T[j + 1] || (j == K - 1 && x <= T[K])))
+        return j;
+    if (inv_step > 0.0) {
+        int64_t g = (int64_t)((x - T[0]) * inv_step);
+        if (g > K - 1) g = K - 1;
+        if (g < 0) g = 0;
+        if (T[g] > x && g > 0) --g;
+        else if (g < K - 1 && T[g + 1] <= x) ++g;
+        if (T[g] <= x && (x < T[g + 1] || g == K - 1))
+            return g;
+    }
+    int64_t lo = 0, hi = K; /* T[lo] <= x, and x < T[hi] or hi = K */
+    while (hi - lo > 1) {
+        const int64_t mid = lo + (hi - lo) / 2;
+        if (T[mid] <= x) lo = mid; else hi = mid;
+    }
+    return lo;
+}
+"""
+
+
 # ---- compiling and loading
 
 _LOCK = threading.Lock()
@@ -329,6 +358,8 @@ _ARGTYPES = [
     ctypes.c_int64,
     ctypes.c_void_p,
     ctypes.c_void_p,
+    ctypes.c_void_p,
+    ctypes.c_double,
 ]
 
 
@@ -464,27 +495,39 @@ def _open(so):
 
 
 class Kernel:
-    """A compiled formula: ``k(GT, idx, tq, q_out, w_out)`` fills the outputs of every query.
+    """A compiled formula: ``k(GT, idx, tq, q_out, w_out, t=None, step=None)`` fills the
+    outputs of every query.
 
     ``GT``: the form's table interval-major, shape (intervals, rows), C-contiguous.
+    ``idx``: each query's interval, or None to find it in the loop from the sample
+    times ``t`` (intervals + 1 of them, queries within ``[t[0], t[-1]]``; ``step``
+    their spacing when uniform): the index ``Interpolator._locate`` gives.
     """
 
     def __init__(self, fn, n_rows, src):
         self._fn, self.n_rows, self.source = fn, n_rows, src
 
-    def __call__(self, GT, idx, tq, q_out, w_out):
+    def __call__(self, GT, idx, tq, q_out, w_out, t=None, step=None):
         assert GT.dtype == np.float64 and GT.flags.c_contiguous and GT.shape[1] == self.n_rows
-        idx = np.ascontiguousarray(idx, dtype=np.int64)
         tq = np.ascontiguousarray(tq, dtype=np.float64)
         assert q_out.flags.c_contiguous and w_out.flags.c_contiguous
+        if idx is None:
+            t = np.ascontiguousarray(t, dtype=np.float64)
+            assert t.shape == (GT.shape[0] + 1,)
+            idx_p, t_p = None, t.ctypes.data
+        else:
+            idx = np.ascontiguousarray(idx, dtype=np.int64)
+            idx_p, t_p = idx.ctypes.data, None
         self._fn(
             GT.ctypes.data,
             GT.shape[0],
-            idx.ctypes.data,
+            idx_p,
             tq.ctypes.data,
             tq.size,
             q_out.ctypes.data,
             w_out.ctypes.data,
+            t_p,
+            0.0 if step is None else 1.0 / step,
         )
 
 

@@ -276,7 +276,7 @@ class Interpolator:
         qo = np.empty((M, 4))  # C-ordered outputs, written in place block by block
         wo = np.empty((M, 3))
         if M >= KERNEL_MIN and self._kernel() is not None:
-            self._kern(self._kern_G, self._locate(tq) if idx is None else idx, tq, qo, wo)
+            self._kern(self._kern_G, idx, tq, qo, wo, self.t, self._step)  # idx None: found in C
             return qo, wo
         form = self._form
         formula = getattr(form, "formula", None)
