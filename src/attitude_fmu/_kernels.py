@@ -20,6 +20,12 @@ degree) and cached on disk (``$XDG_CACHE_HOME/attitude_fmu`` or
 load it in ~1 ms. Where no C compiler works, or with the environment
 variable ``ATTITUDE_FMU_NO_CC=1``, :func:`kernel` returns None and the
 callers keep the numpy path: results are the same to rounding either way.
+
+Each library has a second entry point, ``one``: the same body for one query
+of one interval (:func:`one`, :func:`evaluator`), which the stream calls at
+every step instead of evaluating its float segment. The FMU ships those
+kernels compiled (:func:`prebuild` into :data:`PREBUILT`) and, through
+:func:`use_prebuilt_only`, never compiles.
 """
 
 from __future__ import annotations
@@ -436,7 +442,8 @@ def _key(src):
 
 
 def _compile(src, so, cc):
-    """Compile ``src`` into the shared library ``so`` (atomically); False when ``cc`` fails."""
+    """Compile ``src`` into the shared library ``so`` (atomically); None, or what ``cc`` said
+    when it failed."""
     d = os.path.dirname(so)
     os.makedirs(d, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=d) as tmp:
