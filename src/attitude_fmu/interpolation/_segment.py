@@ -108,5 +108,4 @@ def compiled(seg):
     ev = _kernels.evaluator(fn, column)
     ev.ambiguous = seg.ambiguous
     ev.coefficients = seg.coefficients
-    ev.segment = seg
     return ev
