@@ -45,7 +45,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from attitude_fmu import _kernels, _scalar
 from attitude_fmu.interpolation import Interpolator, _interpolator
-from attitude_fmu.interpolation._segment import build_segment
+from attitude_fmu.interpolation._segment import build_segment, compiled
 from attitude_fmu.testing import coning, free_body_inertia
 
 BUDGET = 5.0
@@ -226,12 +226,14 @@ def main(argv=None):
     # ---- one interval built on floats from the samples around it (the FMU's path)
     print(
         "\nOne interval on floats: `build_segment` vs `Interpolator(2 samples).segment(0)`, "
-        "and one call of the segment it builds\n"
+        "and one call of the segment it builds, on floats and by its compiled kernel "
+        "(`compiled(seg)`, what the stream evaluates per step)\n"
     )
     print(
-        "| method | build_segment us | x qmul | Interpolator + segment us | speed-up | seg(t) us | x qmul |"
+        "| method | build_segment us | x qmul | Interpolator + segment us | speed-up | seg(t) us | x qmul "
+        "| compiled us | x qmul |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     ts = t[:4].tolist()
     qs = [tuple(x) for x in q[:4].tolist()]
     ws = [tuple(x) for x in w[:4].tolist()]
@@ -262,9 +264,13 @@ def main(argv=None):
         seg = build_segment(method, ts, qs, wl, i, **opts)
         x = 0.5 * (ts[i] + ts[i + 1])
         t_seg = min(timeit.repeat(lambda: seg(x), number=n, repeat=3)) / n
+        ev = compiled(seg)
+        t_ev = min(timeit.repeat(lambda: ev(x), number=n, repeat=3)) / n
+        kern = f"{t_ev * 1e6:.2f} | {t_ev / t_qmul:.1f}" if ev is not seg else "(no kernel) |"
         print(
             f"| {label(method, opts, rates)} | {t_fast * 1e6:.1f} | {t_fast / t_qmul:.0f} "
-            f"| {t_slow * 1e6:.0f} | {t_slow / t_fast:.0f} | {t_seg * 1e6:.2f} | {t_seg / t_qmul:.1f} |"
+            f"| {t_slow * 1e6:.0f} | {t_slow / t_fast:.0f} | {t_seg * 1e6:.2f} | {t_seg / t_qmul:.1f} "
+            f"| {kern} |"
         )
     footer()
     return 1 if failed else 0
