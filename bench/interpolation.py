@@ -64,6 +64,12 @@ BATCH = [
 ]
 
 
+def _two_angles(G, tq, ops):
+    c1, s1 = ops.cos_sin(G[0] * tq)
+    c2, s2 = ops.cos_sin(G[0] * tq + 1.0)
+    return (c1, s1, c2, s2), 1.0, (c1 * s2, s1 * c2, c1 * c2), 1.0
+
+
 def best(f, repeat):
     times = []
     for _ in range(repeat):
@@ -155,6 +161,17 @@ def main(argv=None):
     for method, opts, rates, _ in BATCH:
         itp = Interpolator(t, q, w if rates else None, method, **opts)
         print(f"| {label(method, opts, rates)} | {best(lambda: itp(tq), repeat) / dfl:.1f} |")
+    # what the rate-using forms cannot do without: the two rotation angles' sines and
+    # cosines per query (libm), in a kernel that does nothing else (lookup and 7 writes)
+    trig = _kernels.kernel(_two_angles, 1)
+    if trig is not None:
+        GT = np.ones((t.size - 1, 1))
+        qo, wo = np.empty((M, 4)), np.empty((M, 3))
+        dtr = best(lambda: trig(GT, None, tq, qo, wo, t, t[1] - t[0]), repeat)
+        print(
+            f"| (a kernel of two sin/cos pairs per query and nothing else: what each rate-using "
+            f"form computes besides its arithmetic) | {dtr / dfl:.1f} |"
+        )
 
     # ---- sizes: the same queries over 1e2 .. 1e6 samples
     sizes = [int(x) for x in args.sizes.split(",") if x.strip()]
