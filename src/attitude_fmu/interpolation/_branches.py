@@ -46,23 +46,30 @@ def nearest_branch(d, pred, sign, ops):
     ``d`` added (``exp(phi/2)`` is then ``+-d`` to within ~1e-4 |k|).
     """
     vx, vy, vz, c = d
+    return _nearest(d, ops.sqrt(vx * vx + vy * vy + vz * vz), pred, sign, ops)
+
+
+def _nearest(d, s, pred, sign, ops):
+    """:func:`nearest_branch` with ``s = |vec(d)|`` given (:func:`branch` has it)."""
+    vx, vy, vz, c = d
     px, py, pz = pred
-    s = ops.sqrt(vx * vx + vy * vy + vz * vz)
-    pn = ops.sqrt(px * px + py * py + pz * pz)
-    pos = pn > 0.0
-    pd = ops.select(pos, pn, 1.0)
-    ep = (ops.select(pos, px / pd, 1.0), ops.select(pos, py / pd, 0.0), ops.select(pos, pz / pd, 0.0))
-    good = s > _AXIS_MIN
-    sd = ops.select(good, s, 1.0)
-    e = (ops.select(good, vx / sd, ep[0]), ops.select(good, vy / sd, ep[1]), ops.select(good, vz / sd, ep[2]))
+    # the axis of d; where d is within 1e-4 of +-1 (bad) phi and flip are replaced below, so
+    # what e is there does not matter (v itself: finite)
+    sd = ops.select(s > _AXIS_MIN, s, 1.0)
+    ex, ey, ez = vx / sd, vy / sd, vz / sd
     theta = ops.atan2(s, c)  # [0, pi]
-    x = ((px * e[0] + py * e[1] + pz * e[2]) - 2.0 * theta) / _TWO_PI
+    x = ((px * ex + py * ey + pz * ez) - 2.0 * theta) / _TWO_PI
     k = round_parity(x, None if sign is None else sign < 0.0, ops)
     a = 2.0 * theta + _TWO_PI * k
-    phi = (a * e[0], a * e[1], a * e[2])
+    phi = (a * ex, a * ey, a * ez)
     flip = (k % 2) != 0
     bad = s <= _AXIS_MIN
     if ops.any(bad):
+        # the axis from pred (the x axis where pred = 0)
+        pn = ops.sqrt(px * px + py * py + pz * pz)
+        pos = pn > 0.0
+        pd = ops.select(pos, pn, 1.0)
+        ep = (ops.select(pos, px / pd, 1.0), ops.select(pos, py / pd, 0.0), ops.select(pos, pz / pd, 0.0))
         sig = ops.select(c < 0.0, -1.0, 1.0)
         lx, ly, lz = ops.qlog((vx * sig, vy * sig, vz * sig, c * sig))
         # exp(phi/2) = (-1)^m sig d: m odd where the wanted sign differs from sig
@@ -126,7 +133,7 @@ def branch(qa, qb, T, wa, wb, ops):
     sign = ops.select(m1[0] * m2[0] + m1[1] * m2[1] + m1[2] * m2[2] + m1[3] * m2[3] < 0.0, -1.0, 1.0)
     hT = 0.5 * T
     pred = (hT * (wa[0] + wb[0]), hT * (wa[1] + wb[1]), hT * (wa[2] + wb[2]))
-    phi, flip = nearest_branch(d, pred, sign, ops)
+    phi, flip = _nearest(d, s, pred, sign, ops)
     return phi, flip, ambiguous
 
 
