@@ -58,6 +58,10 @@ class FloatOps:
         return bool(c)
 
     @staticmethod
+    def all(c):
+        return bool(c)
+
+    @staticmethod
     def round(x):
         return float(round(x))
 
@@ -156,6 +160,10 @@ class ArrayOps:
     @staticmethod
     def any(c):
         return bool(np.any(c))
+
+    @staticmethod
+    def all(c):
+        return bool(np.all(c))
 
     @staticmethod
     def cos_sin(a):

@@ -117,20 +117,25 @@ def two_sided_interval(qa, qb, phi, T, wa, wb, ops):
     d = S.qmul(S.qconj(qa), qb)
     W0 = (T * wa[0], T * wa[1], T * wa[2])
     W1 = (T * wb[0], T * wb[1], T * wb[2])
-    x, y, _, flip, verb, f1, v1 = TS._choose(d, W0, W1, phi, ops)
+    x, y, two, flip, verb, f1, v1, r1 = TS._choose(d, W0, W1, phi, ops)
     select = ops.select
     sg = select(flip, -1.0, 1.0)
-    qb = (sg * qb[0], sg * qb[1], sg * qb[2], sg * qb[3])
-    A = (
-        select(verb, 0.0, qa[0]),
-        select(verb, 0.0, qa[1]),
-        select(verb, 0.0, qa[2]),
-        select(verb, 1.0, qa[3]),
-    )
+    if ops.all(two):
+        # A = q_a: at u = 1 the residual f1* q_a* (sg q_b) is the solver's f1* d, times sg
+        A = qa
+        r1 = (sg * r1[0], sg * r1[1], sg * r1[2], sg * r1[3])
+    else:
+        qb = (sg * qb[0], sg * qb[1], sg * qb[2], sg * qb[3])
+        A = (
+            select(verb, 0.0, qa[0]),
+            select(verb, 0.0, qa[1]),
+            select(verb, 0.0, qa[2]),
+            select(verb, 1.0, qa[3]),
+        )
+        r1 = S.qmul(S.qconj(f1), S.qmul(S.qconj(A), qb))
     # at u = 0 the base is 1 (None) and its rate x + y; at u = 1 the solver's
     r0, d0 = TS.residual_at(None, (x[0] + y[0], x[1] + y[1], x[2] + y[2]), A, qa, W0)
-    r1, d1 = TS.residual_at(f1, v1, A, qb, W1)
-    return A, x, y, hermite_fit(r0, r1, d0, d1), flip
+    return A, x, y, hermite_fit(r0, r1, d0, TS.residual_rate(r1, v1, W1)), flip
 
 
 def linear_interval(qa, qb):

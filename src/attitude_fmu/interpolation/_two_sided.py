@@ -121,11 +121,11 @@ def _exph(v, ops):
 def _residual(d, xp, e, W0, s, ops):
     """``r = exp(y/2)* exp(x/2)* d`` at ``x = xp + s e``, ``y = W0 - x``; and ``x``, ``y``,
     ``f = exp(x/2) exp(y/2)``, ``exp(x/2)`` and ``exp(y/2)``."""
-    x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
-    y = (W0[0] - x[0], W0[1] - x[1], W0[2] - x[2])
+    x0, x1, x2 = x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
+    y0, y1, y2 = y = (W0[0] - x0, W0[1] - x1, W0[2] - x2)
     qexp = ops.qexp
-    Ex = qexp((0.5 * x[0], 0.5 * x[1], 0.5 * x[2]))
-    Ey = qexp((0.5 * y[0], 0.5 * y[1], 0.5 * y[2]))
+    Ex = qexp((0.5 * x0, 0.5 * x1, 0.5 * x2))
+    Ey = qexp((0.5 * y0, 0.5 * y1, 0.5 * y2))
     f = S.qmul(Ex, Ey)
     return S.qmul((-f[0], -f[1], -f[2], f[3]), d), x, y, f, Ex, Ey
 
@@ -166,7 +166,7 @@ def _slope(x, y, Ex, Ey, e, ops):
 
 def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
     """Iterate on ``s`` from ``s``; returns ``s``, the residual ``|vec(err)|``, whether err ~ -1,
-    and ``f = exp(x/2) exp(y/2)``, ``exp(y/2)`` at the final ``s``.
+    and ``f = exp(x/2) exp(y/2)``, ``exp(y/2)`` and ``err = f* d`` at the final ``s``.
 
     Gauss-Newton with the exact derivative, so that it converges to rounding
     also where the residual is not zero (data off the base's form). Each
@@ -174,7 +174,8 @@ def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
     residual at rounding, a step below 1e-13 (1 + |s|), or a step below
     1e-9 (1 + |s|) that no longer lowers the residual. In batch, once at
     most half of the intervals iterate, the iteration goes on with those only
-    (``state``: their residual of :func:`_residual` at ``s``).
+    (``state``: their residual of :func:`_residual` at ``s``). The masks are combined
+    with ``&`` (bools on floats, bool arrays in batch).
     """
     live = True
     select = ops.select
@@ -183,10 +184,11 @@ def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
     g = None
     for it in range(iterations):
         # the nearest of +-err: the sign of its scalar part (both signs are the same attitude)
-        sg = select(r[3] < 0.0, -1.0, 1.0)
-        rv0, rv1, rv2 = r[0] * sg, r[1] * sg, r[2] * sg
+        r0, r1, r2, r3 = r
+        sg = select(r3 < 0.0, -1.0, 1.0)
+        rv0, rv1, rv2 = r0 * sg, r1 * sg, r2 * sg
         rr = rv0 * rv0 + rv1 * rv1 + rv2 * rv2
-        live = select(live, rr > 1e-32, False)
+        live = live & (rr > 1e-32)
         if not ops.any(live):
             break
         keep = ops.few(live)
@@ -202,24 +204,24 @@ def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
                 iterations - it,
                 tuple(sub(c) for c in (r, x, y, f, Ex, Ey)),
             )
-            res = ops.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
-            out = [ops.put(a, keep, b) for a, b in zip((s, res, r[3] < 0.0), part[:3])]
-            for fa, pa in zip((f, Ey), part[3:]):
+            res = ops.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+            out = [ops.put(a, keep, b) for a, b in zip((s, res, r3 < 0.0), part[:3])]
+            for fa, pa in zip((f, Ey, r), part[3:]):
                 out.append(tuple(ops.put(a, keep, b) for a, b in zip(fa, pa)))
             return tuple(out)
         # the slope where it was last taken while the residual is at rounding (the last step of a
         # zero-residual solve: the root is where r = 0 with any slope; the slope moves by
         # ~|step| |dJ/ds| / |J| since, so the root moves by less than rounding)
-        if g is None or ops.any(select(live, rr >= _STALE, False)):
+        if g is None or ops.any(live & (rr >= _STALE)):
             g0, g1, g2 = g = _slope(x, y, Ex, Ey, e, ops)
         # J = vec(1/2 [g, 0] (x) r) * sg = 1/2 (r_w g + g x r_v) * sg
-        rw = r[3] * sg
+        rw = r3 * sg
         J0 = 0.5 * (rw * g0 + (g1 * rv2 - g2 * rv1))
         J1 = 0.5 * (rw * g1 + (g2 * rv0 - g0 * rv2))
         J2 = 0.5 * (rw * g2 + (g0 * rv1 - g1 * rv0))
         JJ = J0 * J0 + J1 * J1 + J2 * J2
         # |J| at rounding: every s is the same motion; keep it
-        ok = select(live, JJ > 1e-28, False)
+        ok = live & (JJ > 1e-28)
         step = select(ok, -(J0 * rv0 + J1 * rv1 + J2 * rv2) / select(ok, JJ, 1.0), 0.0)
         step = select(step > _MAX_STEP, _MAX_STEP, select(step < -_MAX_STEP, -_MAX_STEP, step))
         s = s + step
@@ -227,9 +229,9 @@ def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
         rr2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
         astep = fabs(step)
         tol = 1.0 + fabs(s)
-        stalled = select(astep <= 1e-9 * tol, rr2 >= rr, False)
-        live = select(live, select(stalled, False, astep > 1e-13 * tol), False)
-    return s, ops.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]), r[3] < 0.0, f, Ey
+        stalled = (astep <= 1e-9 * tol) & (rr2 >= rr)
+        live = select(stalled, False, live & (astep > 1e-13 * tol))
+    return s, ops.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]), r[3] < 0.0, f, Ey, r
 
 
 def _start(d, sn, e, xp, W0, nw, solved, ops):
@@ -315,95 +317,101 @@ def solve(d, W0, W1, ops=FloatOps):
 
 
 def _solve(d, W0, W1, ops=FloatOps):
-    """:func:`solve`, and ``f = exp(x/2) exp(y/2)``, ``exp(y/2)`` of its base."""
+    """:func:`solve`, and ``f = exp(x/2) exp(y/2)``, ``exp(y/2)`` and the residual ``f* d`` of
+    its base."""
     vx, vy, vz, c = d
     sn = ops.sqrt(vx * vx + vy * vy + vz * vz)
     solved = sn > _AXIS_MIN
-    inv = 1.0 / ops.select(solved, sn, 1.0)
-    e = (vx * inv, vy * inv, vz * inv)
-    cot = c * inv  # cot(theta), theta the half angle of d
     select = ops.select
-    Dl = (W0[0] - W1[0], W0[1] - W1[1], W0[2] - W1[2])
-    de = e[0] * Dl[0] + e[1] * Dl[1] + e[2] * Dl[2]
-    Dp = (Dl[0] - de * e[0], Dl[1] - de * e[1], Dl[2] - de * e[2])
-    ex = _cross(e, Dp)
-    hc = 0.5 * cot
+    inv = 1.0 / select(solved, sn, 1.0)
+    e0, e1, e2 = e = (vx * inv, vy * inv, vz * inv)
+    hc = 0.5 * (c * inv)  # cot(theta) / 2, theta the half angle of d
+    w0, w1, w2 = W0
+    u0, u1, u2 = W1
+    D0, D1, D2 = w0 - u0, w1 - u1, w2 - u2
+    de = e0 * D0 + e1 * D1 + e2 * D2
+    # Dp: the part of W0 - W1 normal to e; xp = Dp/2 - cot(theta)/2 e x Dp
+    P0, P1, P2 = D0 - de * e0, D1 - de * e1, D2 - de * e2
     xp = (
-        select(solved, 0.5 * Dp[0] - hc * ex[0], 0.0),
-        select(solved, 0.5 * Dp[1] - hc * ex[1], 0.0),
-        select(solved, 0.5 * Dp[2] - hc * ex[2], 0.0),
+        0.5 * P0 - hc * (e1 * P2 - e2 * P1),
+        0.5 * P1 - hc * (e2 * P0 - e0 * P2),
+        0.5 * P2 - hc * (e0 * P1 - e1 * P0),
     )
-    zero = 0.0 * sn
+    # every interval solved (its axis not noise): the float path's case
+    fresh = ops.all(solved)
+    if not fresh:
+        xp = tuple(select(solved, v, 0.0) for v in xp)
     sqrt = ops.sqrt
-    n0 = sqrt(W0[0] * W0[0] + W0[1] * W0[1] + W0[2] * W0[2])
-    n1 = sqrt(W1[0] * W1[0] + W1[1] * W1[1] + W1[2] * W1[2])
-    s, res, flip, f, Ey = _gauss_newton(d, xp, e, W0, _start(d, sn, e, xp, W0, n0 + n1, solved, ops), ops)
-    # f and Ey stay those of the final s unless a branch below changes s
-    fresh = not ops.any(select(solved, False, True))
-    # an exact root elsewhere needs data of the base's form: the rate change normal to e
-    # and rates of one norm (both to rounding); only then restart
-    form = ops.fabs(de) + ops.fabs(n0 - n1) <= 1e-9 * (n0 + n1)
-    need = ops.select(solved, ops.select(form, res > RESTART, False), False)
-    if ops.any(need):
-        # the first exact root in the order of increasing |s0|; inexact ones are not taken
-        best_s, best_r, best_f = s, res, flip
-        found = ops.select(need, res <= EXACT, True)  # nothing left to find
-        for s0 in _RESTARTS:
-            s1, r1, f1, _, _ = _gauss_newton(d, xp, e, W0, zero + s0, ops)
-            exact = r1 <= EXACT
-            take = ops.select(found, False, exact)
-            best_s = ops.select(take, s1, best_s)
-            best_r = ops.select(take, r1, best_r)
-            best_f = ops.select(take, f1, best_f)
-            found = ops.select(take, exact, found)
-            if not ops.any(ops.select(found, False, True)):
-                break
-        s, res, flip, fresh = best_s, best_r, best_f, False
-    # data off the base's form with a large residual: the nearest roots one and two
-    # half-periods away; of those about as close to the data, the smallest split
-    # (only beyond the pi/T rule, where the first root is ambiguous too: below it, measured
-    # best on tumbling and slews)
-    fast = ops.select(n0 > n1, n0, n1) > math.pi
-    off = ops.select(solved, ops.select(form, False, ops.select(fast, res > RESTART, False)), False)
-    if ops.any(off):
-        split = _split(xp, e, W0, s, ops)
-        cands = [(s, res, flip, split)]
-        for s0 in _RESTARTS[:4]:
-            s1, r1, f1, _, _ = _gauss_newton(d, xp, e, W0, s + s0, ops)
-            cands.append((s1, r1, f1, _split(xp, e, W0, s1, ops)))
-        # another root replaces the first only if it is clearly closer to the data (half
-        # the residual); of those, the smallest split
-        bs, br, bf, bl = s, res, flip, 1e300 + 0.0 * res
-        for c in cands[1:]:
-            take = ops.select(off, ops.select(c[1] < 0.5 * res, c[3] < bl, False), False)
-            bs = ops.select(take, c[0], bs)
-            br = ops.select(take, c[1], br)
-            bf = ops.select(take, c[2], bf)
-            bl = ops.select(take, c[3], bl)
-        s, res, flip, fresh = bs, br, bf, False
+    n0 = sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    n1 = sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    s, res, flip, f, Ey, r = _gauss_newton(d, xp, e, W0, _start(d, sn, e, xp, W0, n0 + n1, solved, ops), ops)
+    # f, Ey and r stay those of the final s unless a branch below changes s
+    wide = solved & (res > RESTART)
+    if ops.any(wide):
+        zero = 0.0 * sn
+        # an exact root elsewhere needs data of the base's form: the rate change normal to e
+        # and rates of one norm (both to rounding); only then restart
+        form = ops.fabs(de) + ops.fabs(n0 - n1) <= 1e-9 * (n0 + n1)
+        need = wide & form
+        if ops.any(need):
+            # the first exact root in the order of increasing |s0|; inexact ones are not taken
+            best_s, best_r, best_f = s, res, flip
+            found = select(need, res <= EXACT, True)  # nothing left to find
+            for s0 in _RESTARTS:
+                s1, r1, f1 = _gauss_newton(d, xp, e, W0, zero + s0, ops)[:3]
+                exact = r1 <= EXACT
+                take = select(found, False, exact)
+                best_s = select(take, s1, best_s)
+                best_r = select(take, r1, best_r)
+                best_f = select(take, f1, best_f)
+                found = select(take, exact, found)
+                if ops.all(found):
+                    break
+            s, res, flip, fresh = best_s, best_r, best_f, False
+        # data off the base's form with a large residual: the nearest roots one and two
+        # half-periods away; of those about as close to the data, the smallest split
+        # (only beyond the pi/T rule, where the first root is ambiguous too: below it, measured
+        # best on tumbling and slews)
+        fast = select(n0 > n1, n0, n1) > math.pi
+        off = select(form, False, fast & solved & (res > RESTART))
+        if ops.any(off):
+            split = _split(xp, e, W0, s, ops)
+            cands = [(s, res, flip, split)]
+            for s0 in _RESTARTS[:4]:
+                s1, r1, f1 = _gauss_newton(d, xp, e, W0, s + s0, ops)[:3]
+                cands.append((s1, r1, f1, _split(xp, e, W0, s1, ops)))
+            # another root replaces the first only if it is clearly closer to the data (half
+            # the residual); of those, the smallest split
+            bs, br, bf, bl = s, res, flip, 1e300 + 0.0 * res
+            for c in cands[1:]:
+                take = off & (c[1] < 0.5 * res) & (c[3] < bl)
+                bs = select(take, c[0], bs)
+                br = select(take, c[1], br)
+                bf = select(take, c[2], bf)
+                bl = select(take, c[3], bl)
+            s, res, flip, fresh = bs, br, bf, False
     # a split far larger than the rates (x and y nearly cancelling) is what noise, or motion
     # off the base's form, makes of the split's weak observability at small steps
     # (|J| ~ |W|^2/12): not a motion; the smallest reference rate (s = 0) is kept instead
-    x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
-    y = (W0[0] - x[0], W0[1] - x[1], W0[2] - x[2])
-    big = sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2]) + sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]) > (
-        SPLIT_MAX * (n0 + n1)
-    )
-    unsolved = ops.any(select(solved, False, True))
-    if ops.any(big) or unsolved:
+    x0, x1, x2 = x = (xp[0] + s * e0, xp[1] + s * e1, xp[2] + s * e2)
+    y0, y1, y2 = y = (w0 - x0, w1 - x1, w2 - x2)
+    big = sqrt(x0 * x0 + x1 * x1 + x2 * x2) + sqrt(y0 * y0 + y1 * y1 + y2 * y2) > SPLIT_MAX * (n0 + n1)
+    unsolved = not ops.all(solved)
+    if unsolved or ops.any(big):
         if ops.any(big):
-            r0 = _residual(d, xp, e, W0, zero, ops)[0]
+            r0 = _residual(d, xp, e, W0, 0.0 * sn, ops)[0]
             fresh = False
             s = select(big, 0.0, s)
             res = select(big, sqrt(r0[0] * r0[0] + r0[1] * r0[1] + r0[2] * r0[2]), res)
             flip = select(big, r0[3] < 0.0, flip)
         s = select(solved, s, 0.0)
-        x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
-        y = (W0[0] - x[0], W0[1] - x[1], W0[2] - x[2])
+        x = (xp[0] + s * e0, xp[1] + s * e1, xp[2] + s * e2)
+        y = (w0 - x[0], w1 - x[1], w2 - x[2])
     if not fresh:
         Ey = _exph(y, ops)
         f = S.qmul(_exph(x, ops), Ey)
-    return x, y, res, flip, solved, f, Ey
+        r = S.qmul((-f[0], -f[1], -f[2], f[3]), d)
+    return x, y, res, flip, solved, f, Ey, r
 
 
 def _end_rate(x, y, Ey):
@@ -442,11 +450,18 @@ def residual_at(f, v, A, q, W):
     r = S.qmul(S.qconj(A), q)
     if f is not None:
         r = S.qmul(S.qconj(f), r)
-    # 1/2 (r [W, 0] - [v, 0] r) = 1/2 [r_w (W - v) + r_v x (W + v), r_v . (v - W)]
+    return r, residual_rate(r, v, W)
+
+
+def residual_rate(r, v, W):
+    """``dr/du = 1/2 (r [W, 0] - [v, 0] r)`` of the residual ``r`` at a node (:func:`residual_at`)."""
+    # = 1/2 [r_w (W - v) + r_v x (W + v), r_v . (v - W)]
     rx, ry, rz, rw = r
-    m0, m1, m2 = W[0] - v[0], W[1] - v[1], W[2] - v[2]
-    p0, p1, p2 = W[0] + v[0], W[1] + v[1], W[2] + v[2]
-    return r, (
+    W0, W1, W2 = W
+    v0, v1, v2 = v
+    m0, m1, m2 = W0 - v0, W1 - v1, W2 - v2
+    p0, p1, p2 = W0 + v0, W1 + v1, W2 + v2
+    return (
         0.5 * (rw * m0 + (ry * p2 - rz * p1)),
         0.5 * (rw * m1 + (rz * p0 - rx * p2)),
         0.5 * (rw * m2 + (rx * p1 - ry * p0)),
@@ -659,23 +674,26 @@ def choose(d, W0, W1, phi, ops=FloatOps):
 
 
 def _choose(d, W0, W1, phi, ops=FloatOps):
-    """:func:`choose`, and the chosen base at ``u = 1``: ``f = exp(x/2) exp(y/2)`` and its
-    scaled body rate ``v1``."""
-    x, y, res, flip, solved, f, Ey = _solve(d, W0, W1, ops)
+    """:func:`choose`, and the chosen base at ``u = 1``: ``f = exp(x/2) exp(y/2)``, its
+    scaled body rate ``v1``, and, where the base is the two-sided one, the residual ``f* d``
+    that :func:`_solve` left."""
+    x, y, res, flip, solved, f, Ey, r = _solve(d, W0, W1, ops)
     v1 = _end_rate(x, y, Ey)
     sqrt, select = ops.sqrt, ops.select
-    a0, a1, a2 = v1[0] - W1[0], v1[1] - W1[1], v1[2] - W1[2]
+    u0, u1, u2 = W1
+    p0, p1, p2 = phi
+    a0, a1, a2 = v1[0] - u0, v1[1] - u1, v1[2] - u2
     miss_two = sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-    a0, a1, a2 = W0[0] - phi[0], W0[1] - phi[1], W0[2] - phi[2]
-    b0, b1, b2 = W1[0] - phi[0], W1[1] - phi[1], W1[2] - phi[2]
+    a0, a1, a2 = W0[0] - p0, W0[1] - p1, W0[2] - p2
+    b0, b1, b2 = u0 - p0, u1 - p1, u2 - p2
     miss_mean = 0.5 * (sqrt(a0 * a0 + a1 * a1 + a2 * a2) + sqrt(b0 * b0 + b1 * b1 + b2 * b2))
     # a base that reaches -d overrules the chain's sign only when it is close to the data
     trusted = select(flip, res < FLIP_TRUST, True)
-    two = select(solved, select(trusted, miss_two <= REFUTE * miss_mean, False), False)
+    two = solved & trusted & (miss_two <= REFUTE * miss_mean)
     # the mean rotation itself is refuted where it misses the rates by more than MEAN_MISS_MAX
     # (its axis is that of a near-whole-turn d, not the motion's): the verbatim form there
     verb = select(two, False, miss_mean > MEAN_MISS_MAX)
-    if ops.any(select(two, False, True)):
+    if not ops.all(two):
         # the fallbacks: y = 0, so f = exp(x/2) and v1 = x
         xm = tuple(ops.select(verb, 0.0, phi[k]) for k in range(3))
         fm = _exph(xm, ops)
@@ -683,7 +701,7 @@ def _choose(d, W0, W1, phi, ops=FloatOps):
         v1 = tuple(ops.select(two, v1[k], xm[k]) for k in range(3))
         x = tuple(ops.select(two, x[k], xm[k]) for k in range(3))
         y = tuple(ops.select(two, y[k], 0.0 * phi[k]) for k in range(3))
-    return x, y, two, ops.select(two, flip, False), verb, f, v1
+    return x, y, two, two & flip, verb, f, v1, r
 
 
 def bases(T, Qc, w, phi):
