@@ -60,18 +60,16 @@ def residual(A, phi, q, w, u, T, ops):
 
 def hermite_fit(r0, r1, d0, d1):
     """The cubic (ascending rows) from values and u-derivatives at u = 0 and 1 (the design's)."""
-    e = (r1[0] - r0[0], r1[1] - r0[1], r1[2] - r0[2], r1[3] - r0[3])
-    s = (d0[0] + d1[0], d0[1] + d1[1], d0[2] + d1[2], d0[3] + d1[3])
+    a0, a1, a2, a3 = r0
+    b0, b1, b2, b3 = d0
+    c0, c1, c2, c3 = d1
+    e0, e1, e2, e3 = r1[0] - a0, r1[1] - a1, r1[2] - a2, r1[3] - a3
+    s0, s1, s2, s3 = b0 + c0, b1 + c1, b2 + c2, b3 + c3
     return [
         r0,
         d0,
-        (
-            3.0 * e[0] - d0[0] - s[0],
-            3.0 * e[1] - d0[1] - s[1],
-            3.0 * e[2] - d0[2] - s[2],
-            3.0 * e[3] - d0[3] - s[3],
-        ),
-        (s[0] - 2.0 * e[0], s[1] - 2.0 * e[1], s[2] - 2.0 * e[2], s[3] - 2.0 * e[3]),
+        (3.0 * e0 - b0 - s0, 3.0 * e1 - b1 - s1, 3.0 * e2 - b2 - s2, 3.0 * e3 - b3 - s3),
+        (s0 - 2.0 * e0, s1 - 2.0 * e1, s2 - 2.0 * e2, s3 - 2.0 * e3),
     ]
 
 

@@ -109,10 +109,6 @@ def _dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
 def _exph(v, ops):
     """``exp(v/2)``: the rotation by |v| about v, as a quaternion of components."""
     return ops.qexp((0.5 * v[0], 0.5 * v[1], 0.5 * v[2]))
@@ -141,15 +137,16 @@ def _jr(v, Ev, e, ops):
     """
     v0, v1, v2 = v
     e0, e1, e2 = e
+    E0, E1, E2, E3 = Ev
     n2 = v0 * v0 + v1 * v1 + v2 * v2
     small = n2 < 1e-6  # n < 1e-3: the series
-    nn = ops.select(small, 1.0, n2)
-    c1 = ops.select(small, 0.5 - n2 / 24.0, 2.0 * (Ev[0] * Ev[0] + Ev[1] * Ev[1] + Ev[2] * Ev[2]) / nn)
-    c2 = ops.select(
-        small,
-        1.0 / 6.0 - n2 / 120.0,
-        (n2 - 2.0 * Ev[3] * (Ev[0] * v0 + Ev[1] * v1 + Ev[2] * v2)) / (nn * nn),
-    )
+    select = ops.select
+    nn = select(small, 1.0, n2)
+    c1 = 2.0 * (E0 * E0 + E1 * E1 + E2 * E2) / nn
+    c2 = (n2 - 2.0 * E3 * (E0 * v0 + E1 * v1 + E2 * v2)) / (nn * nn)
+    if ops.any(small):
+        c1 = select(small, 0.5 - n2 / 24.0, c1)
+        c2 = select(small, 1.0 / 6.0 - n2 / 120.0, c2)
     # v x e and v x (v x e)
     a0, a1, a2 = v1 * e2 - v2 * e1, v2 * e0 - v0 * e2, v0 * e1 - v1 * e0
     b0, b1, b2 = v1 * a2 - v2 * a1, v2 * a0 - v0 * a2, v0 * a1 - v1 * a0
@@ -159,9 +156,9 @@ def _jr(v, Ev, e, ops):
 def _slope(x, y, Ex, Ey, e, ops):
     """``g`` with ``dr/ds = 1/2 [g, 0] (x) r`` for the residual of :func:`_residual`:
     ``g = Jr(y) e - R(exp(y/2))^T Jr(x) e``."""
-    jy = _jr(y, Ey, e, ops)
-    rx = S.rotate((-Ey[0], -Ey[1], -Ey[2], Ey[3]), _jr(x, Ex, e, ops))
-    return (jy[0] - rx[0], jy[1] - rx[1], jy[2] - rx[2])
+    j0, j1, j2 = _jr(y, Ey, e, ops)
+    r0, r1, r2 = S.rotate((-Ey[0], -Ey[1], -Ey[2], Ey[3]), _jr(x, Ex, e, ops))
+    return (j0 - r0, j1 - r1, j2 - r2)
 
 
 def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
@@ -251,11 +248,12 @@ def _start(d, sn, e, xp, W0, nw, solved, ops):
     select = ops.select
     e0, e1, e2 = e
     w0, w1, w2 = W0
+    p0, p1, p2 = xp
     z = 2.0 * ops.atan2(sn, d[3])
     # P = xp x W0, Q = e x W0, U = 2 xp - W0
-    P0, P1, P2 = xp[1] * w2 - xp[2] * w1, xp[2] * w0 - xp[0] * w2, xp[0] * w1 - xp[1] * w0
+    P0, P1, P2 = p1 * w2 - p2 * w1, p2 * w0 - p0 * w2, p0 * w1 - p1 * w0
     Q0, Q1, Q2 = e1 * w2 - e2 * w1, e2 * w0 - e0 * w2, e0 * w1 - e1 * w0
-    U0, U1, U2 = 2.0 * xp[0] - w0, 2.0 * xp[1] - w1, 2.0 * xp[2] - w2
+    U0, U1, U2 = 2.0 * p0 - w0, 2.0 * p1 - w1, 2.0 * p2 - w2
     # F0 = W0 - Z + P/2 + U x P / 12
     a0 = w0 - z * e0 + 0.5 * P0 + (U1 * P2 - U2 * P1) / 12.0
     a1 = w1 - z * e1 + 0.5 * P1 + (U2 * P0 - U0 * P2) / 12.0
@@ -268,16 +266,15 @@ def _start(d, sn, e, xp, W0, nw, solved, ops):
     c0, c1, c2 = (e1 * Q2 - e2 * Q1) / 6.0, (e2 * Q0 - e0 * Q2) / 6.0, (e0 * Q1 - e1 * Q0) / 6.0
     bb = b0 * b0 + b1 * b1 + b2 * b2
     nw2 = nw * nw
-    ok = select(solved, select(nw < 1.0, bb > 1e-16 * nw2 * nw2, False), False)
+    ok = solved & (nw < 1.0) & (bb > 1e-16 * nw2 * nw2)
     s = -(a0 * b0 + a1 * b1 + a2 * b2) / select(ok, bb, 1.0)
     # one Newton step on the quadratic
     g0, g1, g2 = a0 + s * (b0 + s * c0), a1 + s * (b1 + s * c1), a2 + s * (b2 + s * c2)
     h0, h1, h2 = b0 + 2.0 * s * c0, b1 + 2.0 * s * c1, b2 + 2.0 * s * c2
     hh = h0 * h0 + h1 * h1 + h2 * h2
-    ok = select(ok, hh > 0.25 * bb, False)
+    ok = ok & (hh > 0.25 * bb)
     s = s - (g0 * h0 + g1 * h1 + g2 * h2) / select(ok, hh, 1.0)
-    ok = select(ok, ops.fabs(s) <= nw, False)
-    return select(ok, s, 0.0)
+    return select(ok & (ops.fabs(s) <= nw), s, 0.0)
 
 
 def _split(xp, e, W0, s, ops):
@@ -473,21 +470,23 @@ def form_constants(A, x, y, ops=ArrayOps):
     """Per-interval constants of the form: the unit quaternions ``A``, ``A x^``,
     ``A y^``, ``A x^ y^``, the half-angle rates ``|x|/2``, ``|y|/2`` and the
     base rate's terms ``v(u) = v0 + cos(|y| u) vc + sin(|y| u) vs``."""
-    nx = ops.sqrt(_dot(x, x))
-    ny = ops.sqrt(_dot(y, y))
+    x0, x1, x2 = x
+    y0, y1, y2 = y
+    nx = ops.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    ny = ops.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
     ix = 1.0 / ops.select(nx > 0.0, nx, 1.0)
     iy = 1.0 / ops.select(ny > 0.0, ny, 1.0)
-    ex = (x[0] * ix, x[1] * ix, x[2] * ix, 0.0 * nx)
-    ey = (y[0] * iy, y[1] * iy, y[2] * iy, 0.0 * ny)
-    Ax = S.qmul(A, ex)
+    e0, e1, e2 = y0 * iy, y1 * iy, y2 * iy
+    ey = (e0, e1, e2, 0.0 * ny)
+    Ax = S.qmul(A, (x0 * ix, x1 * ix, x2 * ix, 0.0 * nx))
     Ay = S.qmul(A, ey)
     Axy = S.qmul(Ax, ey)
-    xe = _dot(x, ey)
-    xpar = (xe * ey[0], xe * ey[1], xe * ey[2])
-    xperp = (x[0] - xpar[0], x[1] - xpar[1], x[2] - xpar[2])
-    c = _cross(ey, xperp)
-    v0 = (xpar[0] + y[0], xpar[1] + y[1], xpar[2] + y[2])
-    vs = (-c[0], -c[1], -c[2])
+    # x = xpar + xperp about the axis of y
+    xe = x0 * e0 + x1 * e1 + x2 * e2
+    q0, q1, q2 = xe * e0, xe * e1, xe * e2
+    k0, k1, k2 = xperp = (x0 - q0, x1 - q1, x2 - q2)
+    v0 = (q0 + y0, q1 + y1, q2 + y2)
+    vs = (-(e1 * k2 - e2 * k1), -(e2 * k0 - e0 * k2), -(e0 * k1 - e1 * k0))  # -(y^ x xperp)
     return tuple(A), Ax, Ay, Axy, 0.5 * nx, 0.5 * ny, v0, xperp, vs
 
 
