@@ -6,6 +6,12 @@ the interval builders of :mod:`._fits`, :mod:`._timing`, :mod:`._squad`,
 :func:`._form.form_coeffs`) with :class:`~attitude_fmu._ops.FloatOps`:
 tens of microseconds per interval, no numpy. The samples are taken as
 valid (the stream checks them as they arrive).
+
+Where a window holds more than one interval (squad's three), the stream's
+successive windows share all but one of them: the branches of the
+intervals of recent windows are kept (:data:`_BRANCHES`, keyed by the
+interval's samples exactly as given, so a kept branch is the one
+:func:`._branches.branch` would compute again).
 """
 
 from __future__ import annotations
@@ -15,6 +21,11 @@ import functools
 from .._ops import FloatOps
 from ._branches import branch
 from ._registry import METHODS, builder, check_turn, window
+
+#: ``(q_a, q_b, T, w_a, w_b) -> branch(...)`` of the intervals of recent multi-interval
+#: windows (the sign-chained ``q_a``); emptied when it holds :data:`_KEEP` entries.
+_BRANCHES: dict = {}
+_KEEP = 16
 
 
 def build_segment(method, t, q, w, i, *, degree=None, **options):
@@ -58,14 +69,27 @@ def build_segment(method, t, q, w, i, *, degree=None, **options):
     qs = [qa]
     phis = []
     amb = False
+    keep = hi - lo > 1
     for k in range(lo, hi):
         wa = wb = None
         if w is not None:
-            wa, wb = w[k], w[k + 1]
-            check_turn(wa, wb, t[k], t[k + 1], k)
-        qb = q[k + 1]
-        phi, flip, ambiguous = branch(qa, qb, t[k + 1] - t[k], wa, wb, FloatOps)
-        qa = (-qb[0], -qb[1], -qb[2], -qb[3]) if flip else tuple(qb)
+            wa, wb = tuple(w[k]), tuple(w[k + 1])
+        qb = tuple(q[k + 1])
+        T = t[k + 1] - t[k]
+        got = None
+        if keep:
+            key = (qa, qb, T, wa, wb)
+            got = _BRANCHES.get(key)
+        if got is None:
+            if w is not None:
+                check_turn(wa, wb, t[k], t[k + 1], k)
+            got = branch(qa, qb, T, wa, wb, FloatOps)
+            if keep:
+                if len(_BRANCHES) >= _KEEP:
+                    _BRANCHES.clear()
+                _BRANCHES[key] = got
+        phi, flip, ambiguous = got
+        qa = (-qb[0], -qb[1], -qb[2], -qb[3]) if flip else qb
         qs.append(qa)
         phis.append(phi)
         if k == i:
