@@ -124,15 +124,17 @@ def branch(qa, qb, T, wa, wb, ops):
         sg = ops.select(flip, -1.0, 1.0)
         lx, ly, lz = ops.qlog((vx * sg, vy * sg, vz * sg, c * sg))
         return (2.0 * lx, 2.0 * ly, 2.0 * lz), flip, ambiguous
-    na = ops.sqrt(wa[0] * wa[0] + wa[1] * wa[1] + wa[2] * wa[2])
-    nb = ops.sqrt(wb[0] * wb[0] + wb[1] * wb[1] + wb[2] * wb[2])
+    a0, a1, a2 = wa
+    b0, b1, b2 = wb
+    na = ops.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    nb = ops.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
     ambiguous = ambiguous | (ops.maximum(na, nb) * T > math.pi)
     h = 0.25 * T
-    m1 = S.qmul(qa, ops.qexp((h * wa[0], h * wa[1], h * wa[2])))
-    m2 = S.qmul(qb, ops.qexp((-h * wb[0], -h * wb[1], -h * wb[2])))
+    m1 = S.qmul(qa, ops.qexp((h * a0, h * a1, h * a2)))
+    m2 = S.qmul(qb, ops.qexp((-h * b0, -h * b1, -h * b2)))
     sign = ops.select(m1[0] * m2[0] + m1[1] * m2[1] + m1[2] * m2[2] + m1[3] * m2[3] < 0.0, -1.0, 1.0)
     hT = 0.5 * T
-    pred = (hT * (wa[0] + wb[0]), hT * (wa[1] + wb[1]), hT * (wa[2] + wb[2]))
+    pred = (hT * (a0 + b0), hT * (a1 + b1), hT * (a2 + b2))
     phi, flip = _nearest(d, s, pred, sign, ops)
     return phi, flip, ambiguous
 

@@ -45,12 +45,9 @@ def squad_points(qa, qb, phi, T, Oa, Ob, ops):
     on the branch nearest ``phi``.
     """
     h = 0.25 * T
-    a = S.qmul(
-        qa, ops.qexp((h * Oa[0] - 0.25 * phi[0], h * Oa[1] - 0.25 * phi[1], h * Oa[2] - 0.25 * phi[2]))
-    )
-    b = S.qmul(
-        qb, ops.qexp((0.25 * phi[0] - h * Ob[0], 0.25 * phi[1] - h * Ob[1], 0.25 * phi[2] - h * Ob[2]))
-    )
+    f0, f1, f2 = 0.25 * phi[0], 0.25 * phi[1], 0.25 * phi[2]
+    a = S.qmul(qa, ops.qexp((h * Oa[0] - f0, h * Oa[1] - f1, h * Oa[2] - f2)))
+    b = S.qmul(qb, ops.qexp((f0 - h * Ob[0], f1 - h * Ob[1], f2 - h * Ob[2])))
     psi, _ = nearest_branch(S.qmul(S.qconj(a), b), phi, 1.0, ops)
     return a, psi
 

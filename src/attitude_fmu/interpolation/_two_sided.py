@@ -163,7 +163,7 @@ def _slope(x, y, Ex, Ey, e, ops):
 
 def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
     """Iterate on ``s`` from ``s``; returns ``s``, the residual ``|vec(err)|``, whether err ~ -1,
-    and ``f = exp(x/2) exp(y/2)``, ``exp(y/2)`` and ``err = f* d`` at the final ``s``.
+    and ``f = exp(x/2) exp(y/2)``, ``exp(y/2)``, ``err = f* d``, ``x`` and ``y`` at the final ``s``.
 
     Gauss-Newton with the exact derivative, so that it converges to rounding
     also where the residual is not zero (data off the base's form). Each
@@ -187,7 +187,7 @@ def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
         rr = rv0 * rv0 + rv1 * rv1 + rv2 * rv2
         live = live & (rr > 1e-32)
         if not ops.any(live):
-            break
+            break  # rr is |vec(err)|^2 at the final s
         keep = ops.few(live)
         if keep is not None:
             # the rest on the live intervals only; the others are final
@@ -203,7 +203,7 @@ def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
             )
             res = ops.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
             out = [ops.put(a, keep, b) for a, b in zip((s, res, r3 < 0.0), part[:3])]
-            for fa, pa in zip((f, Ey, r), part[3:]):
+            for fa, pa in zip((f, Ey, r, x, y), part[3:]):
                 out.append(tuple(ops.put(a, keep, b) for a, b in zip(fa, pa)))
             return tuple(out)
         # the slope where it was last taken while the residual is at rounding (the last step of a
@@ -228,7 +228,9 @@ def _gauss_newton(d, xp, e, W0, s, ops, iterations=_ITERATIONS, state=None):
         tol = 1.0 + fabs(s)
         stalled = (astep <= 1e-9 * tol) & (rr2 >= rr)
         live = select(stalled, False, live & (astep > 1e-13 * tol))
-    return s, ops.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]), r[3] < 0.0, f, Ey, r
+    else:
+        rr = rr2
+    return s, ops.sqrt(rr), r[3] < 0.0, f, Ey, r, x, y
 
 
 def _start(d, sn, e, xp, W0, nw, solved, ops):
@@ -341,8 +343,10 @@ def _solve(d, W0, W1, ops=FloatOps):
     sqrt = ops.sqrt
     n0 = sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     n1 = sqrt(u0 * u0 + u1 * u1 + u2 * u2)
-    s, res, flip, f, Ey, r = _gauss_newton(d, xp, e, W0, _start(d, sn, e, xp, W0, n0 + n1, solved, ops), ops)
-    # f, Ey and r stay those of the final s unless a branch below changes s
+    s, res, flip, f, Ey, r, x, y = _gauss_newton(
+        d, xp, e, W0, _start(d, sn, e, xp, W0, n0 + n1, solved, ops), ops
+    )
+    # f, Ey, r, x and y stay those of the final s unless a branch below changes s
     wide = solved & (res > RESTART)
     if ops.any(wide):
         zero = 0.0 * sn
@@ -390,8 +394,11 @@ def _solve(d, W0, W1, ops=FloatOps):
     # a split far larger than the rates (x and y nearly cancelling) is what noise, or motion
     # off the base's form, makes of the split's weak observability at small steps
     # (|J| ~ |W|^2/12): not a motion; the smallest reference rate (s = 0) is kept instead
-    x0, x1, x2 = x = (xp[0] + s * e0, xp[1] + s * e1, xp[2] + s * e2)
-    y0, y1, y2 = y = (w0 - x0, w1 - x1, w2 - x2)
+    if not fresh:
+        x = (xp[0] + s * e0, xp[1] + s * e1, xp[2] + s * e2)
+        y = (w0 - x[0], w1 - x[1], w2 - x[2])
+    x0, x1, x2 = x
+    y0, y1, y2 = y
     big = sqrt(x0 * x0 + x1 * x1 + x2 * x2) + sqrt(y0 * y0 + y1 * y1 + y2 * y2) > SPLIT_MAX * (n0 + n1)
     unsolved = not ops.all(solved)
     if unsolved or ops.any(big):
