@@ -23,7 +23,7 @@ from ._branches import branch
 from ._registry import METHODS, builder, check_turn, window
 
 #: ``(q_a, q_b, T, w_a, w_b) -> branch(...)`` of the intervals of recent multi-interval
-#: windows (the sign-chained ``q_a``); emptied when it holds :data:`_KEEP` entries.
+#: windows (the sign-chained ``q_a``); the oldest goes when it holds :data:`_KEEP` entries.
 _BRANCHES: dict = {}
 _KEEP = 16
 
@@ -86,7 +86,7 @@ def build_segment(method, t, q, w, i, *, degree=None, **options):
             got = branch(qa, qb, T, wa, wb, FloatOps)
             if keep:
                 if len(_BRANCHES) >= _KEEP:
-                    _BRANCHES.clear()
+                    del _BRANCHES[next(iter(_BRANCHES))]
                 _BRANCHES[key] = got
         phi, flip, ambiguous = got
         qa = (-qb[0], -qb[1], -qb[2], -qb[3]) if flip else qb
