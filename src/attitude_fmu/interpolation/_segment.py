@@ -17,14 +17,16 @@ interval's samples exactly as given, so a kept branch is the one
 from __future__ import annotations
 
 import functools
+from collections import OrderedDict
 
 from .._ops import FloatOps
 from ._branches import branch
 from ._registry import METHODS, builder, check_turn, window
 
 #: ``(q_a, q_b, T, w_a, w_b) -> branch(...)`` of the intervals of recent multi-interval
-#: windows (the sign-chained ``q_a``); the oldest goes when it holds :data:`_KEEP` entries.
-_BRANCHES: dict = {}
+#: windows (the sign-chained ``q_a``); the oldest goes when it holds :data:`_KEEP` entries
+#: (each step one C call: safe with streams built from several threads).
+_BRANCHES: OrderedDict = OrderedDict()
 _KEEP = 16
 
 
@@ -86,7 +88,7 @@ def build_segment(method, t, q, w, i, *, degree=None, **options):
             got = branch(qa, qb, T, wa, wb, FloatOps)
             if keep:
                 if len(_BRANCHES) >= _KEEP:
-                    del _BRANCHES[next(iter(_BRANCHES))]
+                    _BRANCHES.popitem(last=False)
                 _BRANCHES[key] = got
         phi, flip, ambiguous = got
         qa = (-qb[0], -qb[1], -qb[2], -qb[3]) if flip else qb
