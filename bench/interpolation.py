@@ -242,7 +242,9 @@ def main(argv=None):
 
     # ---- one interval built on floats from the samples around it (the FMU's path)
     print(
-        "\nOne interval on floats: `build_segment` vs `Interpolator(2 samples).segment(0)`, "
+        "\nOne interval on floats: `build_segment` (successive intervals 1..200 of 202 "
+        "samples, as a stream builds them: squad's windows share branches) vs "
+        "`Interpolator(2 samples).segment(0)`, "
         "and one call of the segment it builds, on floats and by its compiled kernel "
         "(`compiled(seg)`, what the stream evaluates per step)\n"
     )
@@ -264,9 +266,14 @@ def main(argv=None):
     ):
         i = 1 if method == "squad" else 0
         wl = ws if rates else None
-        t_fast = min(
-            timeit.repeat(lambda: build_segment(method, ts, qs, wl, i, **opts), number=nb * 10, repeat=3)
-        ) / (nb * 10)
+        tl, ql = t[:202].tolist(), [tuple(x) for x in q[:202].tolist()]
+        wn = [tuple(x) for x in w[:202].tolist()] if rates else None
+
+        def successive(tl=tl, ql=ql, wn=wn, method=method, opts=opts):
+            for j in range(1, 201):
+                build_segment(method, tl, ql, wn, j, **opts)
+
+        t_fast = min(timeit.repeat(successive, number=max(1, nb // 20), repeat=3)) / (200 * max(1, nb // 20))
         k = 4 if method == "squad" else 2
         t_slow = (
             min(
