@@ -254,7 +254,8 @@ _PREBUILT_CHILD = textwrap.dedent(
 @needs_cc
 def test_prebuilt_kernels_only(tmp_path):
     """After use_prebuilt_only (what the FMU does) kernels come from PREBUILT alone:
-    those prebuilt there run, and without them the floats do; nothing is compiled at run time."""
+    those prebuilt there run, and without them the floats do; nothing is compiled or
+    cached at run time. prebuild itself takes what the cache has."""
     cache = tmp_path / "cache"
     cache.mkdir()
     env = dict(os.environ, XDG_CACHE_HOME=str(cache))
@@ -270,13 +271,28 @@ def test_prebuilt_kernels_only(tmp_path):
         assert r.returncode == 0, r.stderr
         return r.stdout.strip()
 
+    def files(d):
+        return sorted(str(p.relative_to(d)) for p in d.rglob("*") if p.is_file())
+
     assert child(tmp_path / "none", "run") == "False [False, False, False, False, False]"
+    assert files(cache) == []  # a run after use_prebuilt_only compiles and caches nothing
     assert child(tmp_path / "pre", "build") == "True [True, True, True, True, True]"
-    assert not any(cache.iterdir())  # the prebuild wrote PREBUILT only; the runs, nothing
-    built = sorted(p.name for p in (tmp_path / "pre").rglob("*.so"))
+    built = files(tmp_path / "pre")
+    assert (
+        built
+        and files(cache)
+        and {p.rsplit("/", 1)[1] for p in files(cache)} == {p.rsplit("/", 1)[1] for p in built}
+    )  # what the prebuild compiled is cached too
+    cached = files(cache)
     assert child(tmp_path / "pre", "run") == "True [True, True, True, True, True]"
-    assert sorted(p.name for p in (tmp_path / "pre").rglob("*.so")) == built
-    assert not any(cache.iterdir())
+    assert files(tmp_path / "pre") == built and files(cache) == cached
+
+    # a second prebuild copies from the cache: it needs no working compiler
+    env["CC"] = shutil.which("false") or "/bin/false"
+    assert child(tmp_path / "again", "build") == "True [True, True, True, True, True]"
+    assert files(tmp_path / "again") == built
+    for name in built:
+        assert (tmp_path / "again" / name).read_bytes() == (tmp_path / "pre" / name).read_bytes()
 
 
 @needs_cc

@@ -629,16 +629,30 @@ def evaluator(fn, column):
 def prebuild(sources, dest):
     """Compile C ``sources`` (:func:`source`) into ``dest`` as :data:`PREBUILT` lays them out.
 
-    Returns the paths written. Raises RuntimeError when no compiler works.
+    A kernel already in the cache (the same source, hence the same hash) is
+    copied from there; one compiled here is cached too where the cache can be
+    written, so later builds copy it. Returns the paths written. Raises
+    RuntimeError when no compiler works.
     """
     cc = _compiler()
     if cc is None:
         raise RuntimeError("no C compiler found ($CC, the one Python was built with, cc, gcc)")
     out = []
     for src in dict.fromkeys(sources):
-        so = os.path.join(dest, _platform(), f"{_key(src)}.so")
-        why = _compile(src, so, cc)
-        if why is not None:
-            raise RuntimeError(f"the C compiler {' '.join(cc)} failed on a kernel: {why}")
+        key = _key(src)
+        so = os.path.join(dest, _platform(), f"{key}.so")
+        cached = os.path.join(_cache_dir(), f"{key}.so")
+        if not os.path.exists(cached):
+            try:
+                why = _compile(src, cached, cc)
+            except OSError:  # no writable cache: compile into dest alone
+                cached, why = None, _compile(src, so, cc)
+            if why is not None:
+                raise RuntimeError(f"the C compiler {' '.join(cc)} failed on a kernel: {why}")
+        if cached is not None:
+            os.makedirs(os.path.dirname(so), exist_ok=True)
+            tmp = so + ".partial"
+            shutil.copyfile(cached, tmp)
+            os.replace(tmp, so)
         out.append(so)
     return out

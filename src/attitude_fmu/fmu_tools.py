@@ -463,7 +463,8 @@ def _prebuild_kernels(stage: Path, private: str) -> None:
     Traced by the staged copy itself (a subprocess importing ``private`` from
     ``stage``), so they are the kernels of the code the FMU ships:
     ``resources/<private>/_prebuilt/<platform>/k<hash>.so``, found by the FMU's
-    copy of :mod:`attitude_fmu._kernels` by the hash of the source it traces.
+    copy of :mod:`attitude_fmu._kernels` by the hash of the source it traces
+    (copied from the kernel cache where an earlier build compiled them).
     """
     code = (
         "import sys\n"
