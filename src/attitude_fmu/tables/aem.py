@@ -6,6 +6,7 @@ import datetime as _dt
 import re
 import warnings
 from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +28,7 @@ from ._text import (
     quote,
     text_lines,
 )
-from .csv import _ARROW_THREADS, _ROWS, _all_finite, _check_rows, _unit, _Workers
+from .csv import _ARROW_THREADS, _ROWS, _all_finite, _check_rows, _unit
 
 _HEADER_KEYS = {"CCSDS_AEM_VERS", "CLASSIFICATION", "CREATION_DATE", "ORIGINATOR", "MESSAGE_ID"}
 _META_KEYS = {
@@ -624,7 +625,7 @@ def _data_section(f, path, seg, start_line, pos, sink=None):
             data = allocated()
         job, block, first = pending.popleft()
         try:
-            sec, atto, vals, exact = job.get()
+            sec, atto, vals, exact = job.result()
         except Irregular:
             _parse_data_lines(path, block, first, ncol, utc, data, seg, start_line)
         else:
@@ -652,7 +653,7 @@ def _data_section(f, path, seg, start_line, pos, sink=None):
             "before the end of the file.",
         )
 
-    with _Workers(threads) as workers:
+    with ThreadPoolExecutor(threads) as workers:
         while True:
             chunk = f.read(BLOCK // 2)  # half blocks: two are parsed at once
             buf = carry + chunk if carry else chunk

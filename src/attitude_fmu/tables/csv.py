@@ -5,10 +5,9 @@ from __future__ import annotations
 import csv
 import io
 import os
-import queue
 import re
-import threading
 from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -349,7 +348,7 @@ def _columns_pyarrow(pacsv, f, lay, destination):
         nonlocal i, dest
         if dest is None:
             dest = destination()
-        tbl = pending.popleft().get()
+        tbl = pending.popleft().result()
         j = i + tbl.num_rows
         if j > len(dest.t):
             raise Irregular
@@ -360,7 +359,7 @@ def _columns_pyarrow(pacsv, f, lay, destination):
 
     threads = _ARROW_THREADS
     try:
-        with _Workers(threads) as workers:
+        with ThreadPoolExecutor(threads) as workers:
             # a block stays valid while it is parsed and until its table is copied
             for block in line_blocks(f, buffers=threads + 1):
                 if len(pending) == threads:
@@ -375,66 +374,6 @@ def _columns_pyarrow(pacsv, f, lay, destination):
     if dest is None:
         dest = destination()  # no rows (the numpy path says so)
     return i == len(dest.t), dest
-
-
-class _Job:
-    """``fn(*args, **kw)``, run by a :class:`_Workers` thread; :meth:`get` waits for it (or raises)."""
-
-    def __init__(self, fn, *args, **kw):
-        self._call = (fn, args, kw)
-        self._result = self._error = None
-        self._done = threading.Event()
-
-    def run(self):
-        fn, args, kw = self._call
-        self._call = None  # the arguments go with the call
-        try:
-            self._result = fn(*args, **kw)
-        except BaseException as exc:  # handed to get()
-            self._error = exc
-        finally:
-            self._done.set()
-
-    def get(self):
-        self._done.wait()
-        if self._error is not None:
-            raise self._error
-        return self._result
-
-
-class _Workers:
-    """``count`` threads running the :class:`_Job` of :meth:`submit`, in turn; a context manager.
-
-    The same threads all along (not one per block): the memory allocators
-    keep a cache per thread.
-    """
-
-    def __init__(self, count):
-        self._jobs = queue.SimpleQueue()
-        self._threads = [threading.Thread(target=self._serve, daemon=True) for _ in range(count)]
-        for th in self._threads:
-            th.start()
-
-    def _serve(self):
-        while True:
-            job = self._jobs.get()
-            if job is None:
-                return
-            job.run()
-
-    def submit(self, fn, *args, **kw) -> _Job:
-        job = _Job(fn, *args, **kw)
-        self._jobs.put(job)
-        return job
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        for _ in self._threads:
-            self._jobs.put(None)
-        for th in self._threads:
-            th.join()
 
 
 def _columns_numpy(f, path, pre, lay, dest):
