@@ -69,7 +69,7 @@ from . import interpolation as _interp
 from ._checks import ArgumentTypeError, as_array, as_scalar
 from .interpolation._extrapolate import PROPAGATION_STEP, DynamicsSegment
 from .interpolation._registry import _check_base, _check_intervals, _check_turns
-from .interpolation._segment import build_segment, compiled
+from .interpolation._segment import build_segment, compiled, kernel_spec
 
 __all__ = [
     "METHODS",
@@ -890,8 +890,7 @@ def kernel_sources():
         for m, opts in variants:
             rates = w if _interp.uses_rates(m, opts.get("timing", "linear")) else None
             seg = build_segment("hermite" if m == "polynomial" else m, t, q, rates, 1, **opts)
-            spec = getattr(seg, "kernel_spec", None)
-            spec = None if spec is None else spec()
+            spec = kernel_spec(seg)
             if spec is not None:
                 src = _kernels.source(spec[2](), len(spec[1]))
                 if src is not None:

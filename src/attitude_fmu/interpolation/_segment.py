@@ -115,6 +115,13 @@ def _plan(method, degree, rates):
     return (make, d, *window(method, d, rates))
 
 
+def kernel_spec(seg):
+    """``seg.kernel_spec()``: ``(key, column, make_formula)`` of its form's kernel, or None
+    (a segment without one, or a callable timing)."""
+    spec = getattr(seg, "kernel_spec", None)
+    return None if spec is None else spec()
+
+
 def compiled(seg):
     """``seg`` evaluated by its form's compiled kernel: ``ev(t) -> (q, w)`` tuples, with
     ``ev.ambiguous`` and ``ev.coefficients`` of ``seg``; ``seg`` itself where there is no
@@ -123,8 +130,7 @@ def compiled(seg):
     The kernel runs the formula the segment runs on floats, operation for operation
     (:mod:`attitude_fmu._kernels`): the same values, in about a fifth of the time.
     """
-    spec = getattr(seg, "kernel_spec", None)
-    spec = None if spec is None else spec()
+    spec = kernel_spec(seg)
     if spec is None:
         return seg
     key, column, make_formula = spec

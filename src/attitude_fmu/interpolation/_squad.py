@@ -203,10 +203,6 @@ def build_segment(method, t, qs, phis, w, i, j, options):
     return SquadSegment(t0, T, squad_record(A, phi, a, psi, FloatOps))
 
 
-def _formula():
-    return _Squad.formula
-
-
 class SquadSegment:
     """squad on one interval on Python floats: ``seg(t) -> (q, w)`` tuples (:func:`squad_eval`)."""
 
@@ -228,4 +224,4 @@ class SquadSegment:
 
     def kernel_spec(self):
         """``(key, column, make_formula)`` for :func:`attitude_fmu._kernels.one`."""
-        return ("squad",), self.coefficients(), _formula
+        return ("squad",), self.coefficients(), lambda: _Squad.formula

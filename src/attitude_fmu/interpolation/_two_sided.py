@@ -281,8 +281,14 @@ def _start(d, sn, e, xp, W0, nw, solved, ops):
 
 
 def _split(xp, e, W0, s, ops):
+    """``|x| + |y|`` of the split at ``s`` (:func:`_split_of` of its ``x``, ``y``)."""
     x = (xp[0] + s * e[0], xp[1] + s * e[1], xp[2] + s * e[2])
-    return _norm(x, ops) + _norm((W0[0] - x[0], W0[1] - x[1], W0[2] - x[2]), ops)
+    return _split_of(x, (W0[0] - x[0], W0[1] - x[1], W0[2] - x[2]), ops)
+
+
+def _split_of(x, y, ops):
+    """``|x| + |y|``: how far the reference and body rates of a split are apart."""
+    return _norm(x, ops) + _norm(y, ops)
 
 
 def solve(d, W0, W1, ops=FloatOps):
@@ -398,9 +404,7 @@ def _solve(d, W0, W1, ops=FloatOps):
     if not fresh:
         x = (xp[0] + s * e0, xp[1] + s * e1, xp[2] + s * e2)
         y = (w0 - x[0], w1 - x[1], w2 - x[2])
-    x0, x1, x2 = x
-    y0, y1, y2 = y
-    big = sqrt(x0 * x0 + x1 * x1 + x2 * x2) + sqrt(y0 * y0 + y1 * y1 + y2 * y2) > SPLIT_MAX * (n0 + n1)
+    big = _split_of(x, y, ops) > SPLIT_MAX * (n0 + n1)
     unsolved = not ops.all(solved)
     if unsolved or ops.any(big):
         if ops.any(big):
