@@ -350,6 +350,48 @@ def test_local_cluster_equals_serial_loop(tmp_path):
     assert d["mean"] == pytest.approx(v.mean()) and d["p99"] == pytest.approx(np.percentile(v, 99))
 
 
+# A worker whose heartbeat fails while the cluster closes (a race of Dask's own
+# teardown, dask/distributed#7105) logs an error with a traceback. The race cannot
+# be timed from outside, so the script makes one worker's heartbeat fail: first
+# while the sweep could still be running (it must be heard), then after the
+# engine's teardown step (it must not).
+_HEARTBEAT_SCRIPT = """
+import sys
+from distributed import Client
+from attitude_fmu.sweep.engine import _local_cluster, _quiet_teardown
+
+async def heartbeat_fails(dask_worker):
+    async def refused(**kwargs):
+        raise OSError("heartbeat refused by the test")
+    dask_worker.scheduler.heartbeat_worker = refused
+    try:
+        await dask_worker.heartbeat()
+    finally:
+        del dask_worker.scheduler.heartbeat_worker
+
+if __name__ == "__main__":  # the nannies start their workers by spawning
+    cluster = _local_cluster(1)
+    client = Client(cluster)
+    client.run(heartbeat_fails)
+    print("-- teardown --", file=sys.stderr, flush=True)
+    _quiet_teardown(client)
+    client.run(heartbeat_fails)
+    client.close()
+    cluster.close()
+"""
+
+
+def test_the_teardown_of_the_local_cluster_prints_no_heartbeat_race(tmp_path):
+    script = tmp_path / "heartbeat.py"
+    script.write_text(_HEARTBEAT_SCRIPT, encoding="utf-8")
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    running, teardown = proc.stderr.split("-- teardown --")
+    assert "Failed to communicate with scheduler during heartbeat" in running  # heard while running
+    assert "heartbeat refused by the test" in running
+    assert "Traceback" not in teardown and "ERROR" not in teardown, teardown
+
+
 def test_guided_chunks_on_workers_equal_the_serial_loop(tmp_path):
     # no chunk size: chunks of one run first, then sized from the run times
     from attitude_fmu.sweep.engine import CHUNK_SECONDS, MAX_CHUNK, _guided_size

@@ -28,6 +28,8 @@ runs them again).
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import math
 import os
 import socket
@@ -312,8 +314,6 @@ def _run_serial(spec, todo, store, progress, chunk):
 
 
 def _local_cluster(n):
-    import logging
-
     import dask
     from distributed import LocalCluster
 
@@ -388,6 +388,42 @@ def _run_dask(spec, todo, store, progress, chunk, workers, scheduler, log):
             if bar is not None:
                 bar.close()
     finally:
+        if cluster is not None:
+            _quiet_teardown(client)
         client.close()
         if cluster is not None:
-            cluster.close()
+            with _distributed_logs_off():
+                cluster.close()
+
+
+def _silence_distributed():  # pragma: no cover - runs in the workers
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+
+
+def _quiet_teardown(client):
+    """Silence Dask's own logs in the workers of a cluster the sweep started.
+
+    Called when the sweep is over (every result stored, or the sweep
+    interrupted), before the cluster is closed. A
+    worker whose heartbeat is in flight while it closes its connections logs
+    "Failed to communicate with scheduler during heartbeat" with a traceback
+    (dask/distributed#7105): a race of Dask's teardown, not an error of any
+    run. The workers of a cluster given by ``--scheduler`` are left as they
+    are.
+    """
+    try:
+        client.run(_silence_distributed, on_error="ignore")
+    except Exception:  # pragma: no cover - a worker already gone needs no silencing
+        pass
+
+
+@contextlib.contextmanager
+def _distributed_logs_off():
+    """Dask's loggers of this process (scheduler, nannies) off while the local cluster closes."""
+    logger = logging.getLogger("distributed")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
