@@ -459,8 +459,15 @@ def _compile(src, so, cc):
     return None
 
 
-def _load(src):
-    """The loaded library of ``src`` (prebuilt, cached or compiled now), or None."""
+def _load(src, opener=None, what="a kernel", fallback="evaluation stays on numpy and floats "
+          "(the same results, about half the speed)"):
+    """The loaded library of ``src`` (prebuilt, cached or compiled now), or None.
+
+    ``opener(path)`` loads it and binds its entry points (default: the kernels'
+    ``kernel`` and ``one``); ``what`` and ``fallback`` complete the warning
+    given, once, when the compiler fails (then nothing is compiled again in
+    this process). OSError when the library does not load.
+    """
     global _BROKEN
     key = _key(src)
     with _LOCK:
@@ -480,15 +487,14 @@ def _load(src):
             if why is not None:
                 _BROKEN = True
                 warnings.warn(
-                    f"attitude_fmu: the C compiler {' '.join(cc)} failed on a kernel "
-                    f"({why}); evaluation stays on numpy and floats "
-                    "(the same results, about half the speed). Set ATTITUDE_FMU_NO_CC=1 "
+                    f"attitude_fmu: the C compiler {' '.join(cc)} failed on {what} "
+                    f"({why}); {fallback}. Set ATTITUDE_FMU_NO_CC=1 "
                     "to skip the attempt.",
                     RuntimeWarning,
                     stacklevel=4,
                 )
                 return None
-        lib = _LOADED[key] = _open(so)
+        lib = _LOADED[key] = (opener or _open)(so)
         return lib
 
 

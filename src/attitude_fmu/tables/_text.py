@@ -11,7 +11,10 @@
 from __future__ import annotations
 
 import os
+import re
 import warnings
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -184,13 +187,234 @@ def line_blocks(f, buffers=2):
         yield view[:cut]
 
 
+#: The block parser in C (:func:`parse_block`): libc's correctly rounded
+#: ``strtod_l`` on the C locale (never the process's), over a block of
+#: lines, the GIL released. It parses plain decimal numbers (digits, sign,
+#: point, exponent) between blanks and separators and returns 0; 1 when
+#: the block is irregular in a way today's numpy parser refuses too (a
+#: cell too many or too few, an empty cell, a number not read to its end,
+#: a blank line, a line over MAX_LINE bytes, '#' or '"'); 2 for anything
+#: else (``nan``, ``inf``, other blanks, a lone CR, a last line without
+#: newline...), which the numpy parser then decides, so that what is
+#: accepted, and the values, are the same with or without it.
+_PARSER_C = r"""
+#define _GNU_SOURCE
+#include <locale.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+#ifdef __APPLE__
+#include <xlocale.h>
+#endif
+
+/* Numbers of a block of lines (see attitude_fmu.tables._text.parse_block).
+   0: parsed; 1: irregular (today's numpy parser refuses it too);
+   2: not this parser's grammar (numpy's decides). */
+
+#define MAX_LINE @MAX_LINE@
+#define OK 0
+#define IRREGULAR 1
+#define UNSURE 2
+
+static locale_t C_LOCALE = (locale_t)0;
+
+static void classes(void);
+
+int init(void)
+{
+    classes();
+    if (C_LOCALE == (locale_t)0)
+        C_LOCALE = newlocale(LC_NUMERIC_MASK, "C", (locale_t)0);
+    return C_LOCALE != (locale_t)0;
+}
+
+int64_t lines(const char *s, int64_t n)
+{
+    int64_t k = 0;
+    const char *end = s + n;
+    while ((s = memchr(s, '\n', (size_t)(end - s))) != NULL) {
+        ++k;
+        ++s;
+    }
+    return k;
+}
+
+/* byte classes: 1 a number's character, 2 a blank (space, tab) */
+static unsigned char CLASS[256];
+static void classes(void)
+{
+    const char *num = "0123456789+-.eE";
+    for (const char *c = num; *c; ++c) CLASS[(unsigned char)*c] = 1;
+    CLASS[' '] = 2;
+    CLASS['\t'] = 2;
+}
+
+/* the verdict on the byte c that ends a cell unexpectedly */
+static int odd(char c)
+{
+    return (c == '#' || c == '"') ? IRREGULAR : UNSURE;
+}
+
+int parse(const char *s, int64_t n, int64_t ncol, int sep, double *out, int64_t rows)
+{
+    if (n == 0 || s[n - 1] != '\n')
+        return UNSURE;
+    const char *p = s, *end = s + n;
+    const int comma = sep == ',';
+    int64_t r = 0;
+    while (p < end) {
+        const char *line = p;
+        if (*p == '\n' || (*p == '\r' && p[1] == '\n'))
+            return IRREGULAR; /* a blank line */
+        if (r == rows)
+            return UNSURE;
+        double *o = out + r * ncol;
+        for (int64_t c = 0; c < ncol; ++c) {
+            while (CLASS[(unsigned char)*p] == 2) ++p;
+            const char *a = p;
+            while (CLASS[(unsigned char)*p] == 1) ++p;
+            const char *b = p;
+            while (CLASS[(unsigned char)*p] == 2) ++p;
+            const char t = *p; /* what ends the cell */
+            const int last = c == ncol - 1;
+            if (t == '\n' || (t == '\r' && p[1] == '\n')) {
+                if (!last)
+                    return comma ? IRREGULAR : UNSURE; /* too few cells */
+            } else if (comma && t == ',') {
+                if (last)
+                    return IRREGULAR; /* too many cells */
+            } else if (comma || !(b > a && p > b)) {
+                return odd(t); /* a character no number has */
+            } else if (last) {
+                return UNSURE; /* too many cells */
+            }
+            if (a == b)
+                return comma ? IRREGULAR : UNSURE; /* an empty cell */
+            char *e;
+            o[c] = strtod_l(a, &e, C_LOCALE);
+            if (e != b)
+                return comma ? IRREGULAR : UNSURE; /* not all a number */
+            if (comma && !last)
+                ++p; /* the separator */
+        }
+        if (*p == '\r') ++p;
+        if (p - line + 1 > MAX_LINE + (p[-1] == '\r'))
+            return IRREGULAR;
+        ++p; /* the line end */
+        ++r;
+    }
+    return r == rows ? OK : UNSURE;
+}
+""".replace("@MAX_LINE@", str(MAX_LINE))
+
+_IRREGULAR = 1
+_parser_fns = None  # not looked for yet; then (lines, parse), or () without a compiler
+
+
+def _bind(so):
+    import ctypes
+
+    lib = ctypes.CDLL(so)  # ctypes releases the GIL during each call
+    lib.init.argtypes, lib.init.restype = [], ctypes.c_int
+    lib.lines.argtypes, lib.lines.restype = [ctypes.c_char_p, ctypes.c_int64], ctypes.c_int64
+    lib.parse.argtypes = [
+        ctypes.c_char_p, ctypes.c_int64, ctypes.c_int64, ctypes.c_int, ctypes.c_void_p, ctypes.c_int64
+    ]
+    lib.parse.restype = ctypes.c_int
+    if not lib.init():
+        raise OSError("newlocale(LC_NUMERIC_MASK, \"C\") failed")
+    return lib
+
+
+def _parser():
+    """(lines, parse) of the compiled block parser, or () where there is none (no compiler,
+    ``ATTITUDE_FMU_NO_CC=1``, :func:`attitude_fmu._kernels.use_prebuilt_only`). Looked for once."""
+    global _parser_fns
+    if _parser_fns is None:
+        from .. import _kernels
+
+        lib = None
+        if _kernels.available():
+            try:
+                lib = _kernels._load(
+                    _PARSER_C,
+                    _bind,
+                    what="the table parser",
+                    fallback="tables are parsed by numpy (the same values, several times slower)",
+                )
+            except OSError:
+                lib = None
+        _parser_fns = () if lib is None else (lib.lines, lib.parse)
+    return _parser_fns
+
+
+def compiled_parser() -> bool:
+    """Whether :func:`parse_block` runs the C parser (and can run on several threads at once)."""
+    return bool(_parser())
+
+
 def parse_block(block: bytes, ncol: int, sep: bytes) -> np.ndarray:
     """Numbers of a block of regular lines, shape (rows, ncol); ``Irregular`` otherwise.
 
     Regular: every line holds exactly ``ncol`` numbers separated by one
     ``sep`` (``b","``) or by whitespace (``b" "``), no blank, comment or
-    quoted line, no line over MAX_LINE bytes.
+    quoted line, no line over MAX_LINE bytes. Parsed by the C parser
+    (:data:`_PARSER_C`, the GIL released) where it compiled, else (and for
+    what it leaves to numpy) by ``np.fromstring``: the same values, bit for bit.
     """
+    fns = _parser()
+    if fns:
+        lines, parse = fns
+        block = bytes(block)
+        rows = lines(block, len(block))
+        if rows:
+            out = np.empty((rows, ncol))
+            code = parse(block, len(block), ncol, sep[0], out.ctypes.data, rows)
+            if code == 0:
+                return out
+            if code == _IRREGULAR:
+                raise Irregular
+    return _parse_block_numpy(block, ncol, sep)
+
+
+_BLANK_BEFORE_COMMA = (b" ,", b"\t,", b"\v,", b"\f,", b"\r,")
+_BLANK_CELL = re.compile(rb"(?:^|,)[ \t\v\f\r]*,")
+
+
+def parse_blocks(items, ncol: int, sep: bytes, threads: int):
+    """``(item, parse_block(block, ncol, sep))`` for each ``(item, block)`` of ``items``, in order.
+
+    With the C parser (which releases the GIL), the blocks are parsed on
+    ``threads`` threads: the next ones while the caller works on the one
+    handed over (``threads`` + 1 blocks in flight); without it, one at a time
+    here. A block's ``Irregular`` ends the iteration, raised as
+    ``Irregular(item)``.
+    """
+    if threads < 2 or not compiled_parser():
+        for item, block in items:
+            yield _parsed(item, parse_block, block, ncol, sep)
+        return
+    pending: deque = deque()
+    with ThreadPoolExecutor(threads) as workers:
+        for item, block in items:
+            pending.append((item, workers.submit(parse_block, block, ncol, sep)))
+            if len(pending) > threads:
+                item, job = pending.popleft()
+                yield _parsed(item, job.result)
+        while pending:
+            item, job = pending.popleft()
+            yield _parsed(item, job.result)
+
+
+def _parsed(item, fn, *args):
+    try:
+        return item, fn(*args)
+    except Irregular:
+        raise Irregular(item) from None
+
+
+def _parse_block_numpy(block: bytes, ncol: int, sep: bytes) -> np.ndarray:
+    """:func:`parse_block` by ``np.fromstring`` (the path without a C compiler)."""
     if b"\r" in block:
         block = block.replace(b"\r\n", b"\n")
     if block[:1] == b"\n" or b"\n\n" in block or b"#" in block or b'"' in block:
@@ -209,6 +433,8 @@ def parse_block(block: bytes, ncol: int, sep: bytes) -> np.ndarray:
         if np.any(per_line != ncol - 1):
             raise Irregular
         text = block.replace(b"\n", b",")
+        if any(b in text for b in _BLANK_BEFORE_COMMA) and _BLANK_CELL.search(text):
+            raise Irregular  # (np.fromstring reads a cell of blanks as -1.0)
     else:
         text = block
     with warnings.catch_warnings():

@@ -24,7 +24,7 @@ from ._text import (
     decode,
     format_floats,
     line_blocks,
-    parse_block,
+    parse_blocks,
     pyarrow_csv,
     quote,
     readline,
@@ -377,12 +377,12 @@ def _columns_pyarrow(pacsv, f, lay, destination):
 
 
 def _columns_numpy(f, path, pre, lay, dest):
-    """Columns by numpy, a block at a time, into ``dest`` (a :class:`_Destination`)."""
+    """Columns by the block parser (C on :data:`_ARROW_THREADS` threads, else numpy), a block
+    at a time, into ``dest`` (a :class:`_Destination`), in the order of the file."""
     out = dest.cols
     n = out[0].size
     i = 0
-    for _, block in blocks(f, path, pre.data_line, numbered=False):
-        v = parse_block(block, lay.ncol, b",")
+    for _, v in parse_blocks(blocks(f, path, pre.data_line, numbered=False), lay.ncol, b",", _ARROW_THREADS):
         j = i + len(v)
         if j > n:
             raise Irregular
@@ -800,8 +800,12 @@ def _csv_chunks(path, scalar_first, on_chunk):
             prev_seg = None
             last_t = None
             try:
-                for lineno, block in blocks(f, path, pre.data_line):  # noqa: B007 (read after the loop)
-                    v = parse_block(block, lay.ncol, b",")
+                # each block's first line, and the file's position after it, taken as it is
+                # read (the parser reads ahead)
+                read = (((n, f.tell()), block) for n, block in blocks(f, path, pre.data_line))
+                for (lineno, position), v in parse_blocks(  # noqa: B007 (read after the loop)
+                    read, lay.ncol, b",", _ARROW_THREADS
+                ):
                     seg = v[:, lay.seg_col] if lay.seg_col is not None else np.zeros(len(v))
                     cuts = np.flatnonzero(seg[1:] != seg[:-1]) + 1
                     for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(v)]):
@@ -816,12 +820,14 @@ def _csv_chunks(path, scalar_first, on_chunk):
                             raise Irregular
                         last_t = tab.t[-1]
                         tab.useable = (None, None)
-                        tab.position = f.tell()
+                        tab.position = position
                         on_chunk(k, tab, False)
                 if k >= 0:
                     on_chunk(k, None, True)
                 return
-            except Irregular:
+            except Irregular as exc:
+                if exc.args:  # the block the parser refused
+                    lineno, _ = exc.args[0]
                 if k >= 0:
                     # rows were handed over already: the exact reader names the bad line
                     _read_exact(path, scalar_first)
