@@ -249,10 +249,16 @@ static void classes(void)
     CLASS['\t'] = 2;
 }
 
-/* the verdict on the byte c that ends a cell unexpectedly */
-static int odd(char c)
+/* the verdict on the byte c that ends the cell a..b unexpectedly: after a
+   number, in a CSV, any other visible character is garbage to numpy too
+   (only a sign or nothing may start its 'nan' and 'inf') */
+static int odd(char c, const char *a, const char *b, int comma)
 {
-    return (c == '#' || c == '"') ? IRREGULAR : UNSURE;
+    if (comma && c > ' ' && c < 127)
+        for (const char *d = a; d < b; ++d)
+            if (*d >= '0' && *d <= '9')
+                return IRREGULAR;
+    return UNSURE;
 }
 
 int parse(const char *s, int64_t n, int64_t ncol, int sep, double *out, int64_t rows)
@@ -277,6 +283,8 @@ int parse(const char *s, int64_t n, int64_t ncol, int sep, double *out, int64_t 
             while (CLASS[(unsigned char)*p] == 2) ++p;
             const char t = *p; /* what ends the cell */
             const int last = c == ncol - 1;
+            if (t == '#' || t == '"')
+                return IRREGULAR; /* a comment, a quoted cell */
             if (t == '\n' || (t == '\r' && p[1] == '\n')) {
                 if (!last)
                     return comma ? IRREGULAR : UNSURE; /* too few cells */
@@ -284,7 +292,7 @@ int parse(const char *s, int64_t n, int64_t ncol, int sep, double *out, int64_t 
                 if (last)
                     return IRREGULAR; /* too many cells */
             } else if (comma || !(b > a && p > b)) {
-                return odd(t); /* a character no number has */
+                return odd(t, a, b, comma); /* a character no number has */
             } else if (last) {
                 return UNSURE; /* too many cells */
             }
