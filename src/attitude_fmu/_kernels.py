@@ -459,8 +459,12 @@ def _compile(src, so, cc):
     return None
 
 
-def _load(src, opener=None, what="a kernel", fallback="evaluation stays on numpy and floats "
-          "(the same results, about half the speed)"):
+def _load(
+    src,
+    opener=None,
+    what="a kernel",
+    fallback="evaluation stays on numpy and floats (the same results, about half the speed)",
+):
     """The loaded library of ``src`` (prebuilt, cached or compiled now), or None.
 
     ``opener(path)`` loads it and binds its entry points (default: the kernels'

@@ -4,14 +4,18 @@
   naming the line), and a message quotes at most :data:`QUOTE` characters
   of the input (:func:`quote`);
 * numbers are parsed and formatted a block of rows at a time, by
-  ``pyarrow`` when it is installed (a fast path), else by numpy; neither
-  creates a Python object per row for the numbers.
+  ``pyarrow`` when it is installed (a fast path), else by numpy, the
+  parsing by a small C parser (:func:`parse_block`: libc's ``strtod_l``,
+  compiled at first use like the interpolation kernels, blocks on two
+  threads) where a C compiler works; none creates a Python object per row
+  for the numbers.
 """
 
 from __future__ import annotations
 
 import os
 import re
+import threading
 import warnings
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
@@ -317,6 +321,7 @@ int parse(const char *s, int64_t n, int64_t ncol, int sep, double *out, int64_t 
 
 _IRREGULAR = 1
 _parser_fns = None  # not looked for yet; then (lines, parse), or () without a compiler
+_PARSER_LOCK = threading.Lock()
 
 
 def _bind(so):
@@ -325,34 +330,37 @@ def _bind(so):
     lib = ctypes.CDLL(so)  # ctypes releases the GIL during each call
     lib.init.argtypes, lib.init.restype = [], ctypes.c_int
     lib.lines.argtypes, lib.lines.restype = [ctypes.c_char_p, ctypes.c_int64], ctypes.c_int64
-    lib.parse.argtypes = [
-        ctypes.c_char_p, ctypes.c_int64, ctypes.c_int64, ctypes.c_int, ctypes.c_void_p, ctypes.c_int64
-    ]
+    i64 = ctypes.c_int64
+    lib.parse.argtypes = [ctypes.c_char_p, i64, i64, ctypes.c_int, ctypes.c_void_p, i64]
     lib.parse.restype = ctypes.c_int
     if not lib.init():
-        raise OSError("newlocale(LC_NUMERIC_MASK, \"C\") failed")
+        raise OSError('newlocale(LC_NUMERIC_MASK, "C") failed')
     return lib
 
 
 def _parser():
     """(lines, parse) of the compiled block parser, or () where there is none (no compiler,
-    ``ATTITUDE_FMU_NO_CC=1``, :func:`attitude_fmu._kernels.use_prebuilt_only`). Looked for once."""
+    ``ATTITUDE_FMU_NO_CC=1``, :func:`attitude_fmu._kernels.use_prebuilt_only`). Looked for once
+    per process (compiled at the first use, then loaded from the kernels' cache)."""
     global _parser_fns
-    if _parser_fns is None:
-        from .. import _kernels
+    if _parser_fns is not None:
+        return _parser_fns
+    with _PARSER_LOCK:  # the first blocks may be parsed on two threads at once
+        if _parser_fns is None:
+            from .. import _kernels
 
-        lib = None
-        if _kernels.available():
-            try:
-                lib = _kernels._load(
-                    _PARSER_C,
-                    _bind,
-                    what="the table parser",
-                    fallback="tables are parsed by numpy (the same values, several times slower)",
-                )
-            except OSError:
-                lib = None
-        _parser_fns = () if lib is None else (lib.lines, lib.parse)
+            lib = None
+            if _kernels.available():
+                try:
+                    lib = _kernels._load(
+                        _PARSER_C,
+                        _bind,
+                        what="the table parser",
+                        fallback="tables are parsed by numpy (the same values, several times slower)",
+                    )
+                except OSError:
+                    lib = None
+            _parser_fns = () if lib is None else (lib.lines, lib.parse)
     return _parser_fns
 
 
