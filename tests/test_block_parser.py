@@ -139,6 +139,30 @@ def test_halfway_cases_round_as_python_float():
 
 
 @needs_parser
+def test_random_digit_strings_of_every_exponent_round_as_python_float():
+    """1 to 25 digits, a point anywhere or none, exponents over the whole range: the exact
+    methods (up to 19 significant digits, normal results) and strtod_l (the rest) alike."""
+    rng = random.Random(17)
+    texts = []
+    for _ in range(150_000):
+        nd = rng.randint(1, 25)
+        digits = "".join(rng.choice("0123456789") for _ in range(nd))
+        if rng.random() < 0.2:
+            digits = "0" * rng.randint(1, 8) + digits  # leading zeros are not significant
+        k = rng.randint(0, len(digits))
+        mant = digits[:k] + "." + digits[k:] if rng.random() < 0.6 else digits
+        if mant == ".":
+            mant = "0."
+        exp = rng.choice([rng.randint(-30, 30), rng.randint(-345, 310)])
+        texts.append(rng.choice(["", "-", "+"]) + mant + (f"e{exp}" if rng.random() < 0.8 else ""))
+    rows = [texts[i : i + 5] for i in range(0, len(texts), 5)]
+    block = "".join(",".join(r) + "\n" for r in rows).encode()
+    assert _code(block, 5, b",") == OK
+    truth = np.array([[float(c) for c in r] for r in rows])
+    assert_array_equal(_bits(parse_block(block, 5, b",")), _bits(truth))
+
+
+@needs_parser
 def test_shortest_repr_of_random_bit_patterns_round_trips():
     rng = np.random.default_rng(5)
     v = rng.integers(0, 2**63, size=(20_000, 8), dtype=np.uint64)

@@ -191,9 +191,13 @@ def line_blocks(f, buffers=2):
         yield view[:cut]
 
 
-#: The block parser in C (:func:`parse_block`): libc's correctly rounded
-#: ``strtod_l`` on the C locale (never the process's), over a block of
-#: lines, the GIL released. It parses plain decimal numbers (digits, sign,
+#: The block parser in C (:func:`parse_block`), over a block of lines, the
+#: GIL released. Each number is correctly rounded, as Python's ``float``
+#: and ``np.fromstring`` round it: by one of two exact methods where they
+#: decide (at most 19 significant digits: Clinger's when the digits and the
+#: power of ten are exact doubles, else Eisel and Lemire's 128-bit product,
+#: the table of fast_float), else by libc's ``strtod_l`` on the C locale
+#: (never the process's). It parses plain decimal numbers (digits, sign,
 #: point, exponent) between blanks and separators and returns 0; 1 when
 #: the block is irregular in a way today's numpy parser refuses too (a
 #: cell too many or too few, an empty cell, a number not read to its end,
@@ -203,6 +207,7 @@ def line_blocks(f, buffers=2):
 #: accepted, and the values, are the same with or without it.
 _PARSER_C = r"""
 #define _GNU_SOURCE
+#include <float.h>
 #include <locale.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -265,6 +270,110 @@ static int odd(char c, const char *a, const char *b, int comma)
     return UNSURE;
 }
 
+#if defined(__SIZEOF_INT128__) && defined(FLT_EVAL_METHOD) && FLT_EVAL_METHOD == 0
+/* 5^q for q in [-342, 308], 128 bits, the top bit set (for q < 0 rounded up):
+   the table of Eisel and Lemire's algorithm */
+static const uint64_t POW5[651][2] = {
+@POW5@
+};
+static const double P10[23] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9,  1e10, 1e11,
+                               1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
+
+/* The correctly rounded double of the decimal a..b into *out, when it is all a
+   number of at most 19 significant digits that one of two exact methods
+   decides: Clinger's (the digits and the power of ten exact doubles: one
+   rounding), or Eisel and Lemire's (the digits times a 128-bit 5^q, the cases
+   it cannot decide left out); 0 otherwise (subnormals, overflow, more digits,
+   anything strtod must judge). */
+static int exact(const char *p, const char *b, double *out)
+{
+    int neg = 0;
+    if (*p == '+' || *p == '-') {
+        neg = *p == '-';
+        ++p;
+    }
+    const char *d0 = p;
+    uint64_t w = 0;
+    while (p < b && (unsigned)(*p - '0') < 10) w = 10 * w + (uint64_t)(*p++ - '0');
+    int64_t nint = p - d0, nfrac = 0;
+    if (p < b && *p == '.') {
+        const char *f0 = ++p;
+        while (p < b && (unsigned)(*p - '0') < 10) w = 10 * w + (uint64_t)(*p++ - '0');
+        nfrac = p - f0;
+    }
+    if (nint + nfrac == 0)
+        return 0;
+    int64_t e = 0;
+    if (p < b && (*p == 'e' || *p == 'E')) {
+        int eneg = 0;
+        if (++p < b && (*p == '+' || *p == '-'))
+            eneg = *p++ == '-';
+        if (p == b || (unsigned)(*p - '0') >= 10)
+            return 0;
+        for (; p < b && (unsigned)(*p - '0') < 10; ++p)
+            if (e < 100000) e = 10 * e + (*p - '0');
+        if (eneg) e = -e;
+    }
+    if (p != b)
+        return 0;
+    if (nint + nfrac > 19) { /* w overflowed unless all but 19 of the digits are leading zeros */
+        int64_t zeros = 0;
+        for (const char *z = d0; z < p && (*z == '0' || *z == '.'); ++z) zeros += *z == '0';
+        if (nint + nfrac - zeros > 19)
+            return 0;
+    }
+    if (w == 0) {
+        *out = neg ? -0.0 : 0.0;
+        return 1;
+    }
+    const int64_t q = e - nfrac; /* the value is w 10^q */
+    if (q >= -22 && q <= 22 && w <= (1ULL << 53)) {
+        const double d = q < 0 ? (double)w / P10[-q] : (double)w * P10[q];
+        *out = neg ? -d : d;
+        return 1;
+    }
+    if (q < -342 || q > 308)
+        return 0;
+    const int lz = __builtin_clzll(w);
+    w <<= lz;
+    const uint64_t *t = POW5[q + 342];
+    const unsigned __int128 p1 = (unsigned __int128)w * t[0];
+    uint64_t hi = (uint64_t)(p1 >> 64), lo = (uint64_t)p1;
+    if ((hi & 0x1FF) == 0x1FF) { /* the lower bits may carry: the next 64 bits of 5^q */
+        const uint64_t h2 = (uint64_t)(((unsigned __int128)w * t[1]) >> 64);
+        lo += h2;
+        if (h2 > lo) ++hi;
+        if (lo == UINT64_MAX && (q < -27 || q > 55))
+            return 0;
+    }
+    const int upper = (int)(hi >> 63), shift = upper + 9;
+    uint64_t m = hi >> shift;
+    int64_t p2 = ((217706 * q) >> 16) + 63 + upper - lz + 1023; /* the biased binary exponent */
+    if (p2 <= 0)
+        return 0; /* subnormal */
+    if (lo <= 1 && q >= -4 && q <= 23 && (m & 3) == 1 && (m << shift) == hi)
+        m &= ~1ULL; /* exactly halfway: to even */
+    m += m & 1;
+    m >>= 1;
+    if (m >= (2ULL << 52)) {
+        m = 1ULL << 52;
+        ++p2;
+    }
+    m &= ~(1ULL << 52);
+    if (p2 >= 0x7FF)
+        return 0; /* overflow */
+    const uint64_t bits = m | ((uint64_t)p2 << 52) | ((uint64_t)neg << 63);
+    memcpy(out, &bits, 8);
+    return 1;
+}
+#else
+static int exact(const char *p, const char *b, double *out)
+{
+    (void)p, (void)b, (void)out;
+    return 0;
+}
+#endif
+
 int parse(const char *s, int64_t n, int64_t ncol, int sep, double *out, int64_t rows)
 {
     if (n == 0 || s[n - 1] != '\n')
@@ -302,10 +411,12 @@ int parse(const char *s, int64_t n, int64_t ncol, int sep, double *out, int64_t 
             }
             if (a == b)
                 return comma ? IRREGULAR : UNSURE; /* an empty cell */
-            char *e;
-            o[c] = strtod_l(a, &e, C_LOCALE);
-            if (e != b)
-                return comma ? IRREGULAR : UNSURE; /* not all a number */
+            if (!exact(a, b, &o[c])) {
+                char *e;
+                o[c] = strtod_l(a, &e, C_LOCALE);
+                if (e != b)
+                    return comma ? IRREGULAR : UNSURE; /* not all a number */
+            }
             if (comma && !last)
                 ++p; /* the separator */
         }
@@ -317,7 +428,29 @@ int parse(const char *s, int64_t n, int64_t ncol, int sep, double *out, int64_t 
     }
     return r == rows ? OK : UNSURE;
 }
-""".replace("@MAX_LINE@", str(MAX_LINE))
+"""
+
+
+def _pow5():
+    """The rows of the C parser's table: 128 bits of 5^q for q in [-342, 308], the top bit set
+    (q >= 0: truncated; q < 0: 2^b / 5^-q rounded up, b giving 128 bits)."""
+    rows = []
+    for q in range(-342, 309):
+        if q < 0:
+            p5 = 5**-q
+            z = p5.bit_length()  # 2^(z-1) < 5^-q < 2^z
+            c = (1 << (z + 127 if q >= -27 else 2 * z + 128)) // p5 + 1
+            c >>= max(0, c.bit_length() - 128)
+        else:
+            c = 5**q
+            c = c << (128 - c.bit_length()) if c.bit_length() < 128 else c >> (c.bit_length() - 128)
+        rows.append(f"    {{0x{c >> 64:016x}ULL, 0x{c & (2**64 - 1):016x}ULL}}")
+    return ",\n".join(rows)
+
+
+def _parser_source() -> str:
+    return _PARSER_C.replace("@MAX_LINE@", str(MAX_LINE)).replace("@POW5@", _pow5())
+
 
 _IRREGULAR = 1
 _parser_fns = None  # not looked for yet; then (lines, parse), or () without a compiler
@@ -353,7 +486,7 @@ def _parser():
             if _kernels.available():
                 try:
                     lib = _kernels._load(
-                        _PARSER_C,
+                        _parser_source(),
                         _bind,
                         what="the table parser",
                         fallback="tables are parsed by numpy (the same values, several times slower)",
