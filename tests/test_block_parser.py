@@ -454,3 +454,18 @@ def test_a_bad_cell_deep_in_the_file_is_named_by_its_line(tmp_path, bad, monkeyp
     p.write_text("\n".join(lines))
     with pytest.raises(ValueError, match=f"line {first + row + 1}:"):
         read_table(p)
+
+
+@pytest.mark.parametrize("no_pyarrow", ["1", ""])
+@pytest.mark.parametrize("no_cc", ["1", ""])
+def test_a_cell_of_blanks_is_an_error_on_every_path(tmp_path, monkeypatch, no_pyarrow, no_cc):
+    """``np.fromstring`` reads a cell of blanks as -1.0: every path names the line instead."""
+    monkeypatch.setenv("ATTITUDE_FMU_NO_PYARROW", no_pyarrow)
+    if no_cc:
+        monkeypatch.setattr(_text, "_parser_fns", ())  # as ATTITUDE_FMU_NO_CC=1 leaves it
+    p = tmp_path / "blank.csv"
+    p.write_text(
+        "t,q1,q2,q3,q4,w1,w2,w3\n0,0,0,0,1,0.1,0.2,0.3\n1,0,0,0,1,0.1, ,0.3\n2,0,0,0,1,0.1,0.2,0.3\n"
+    )
+    with pytest.raises(ValueError, match=r"line 3: expected a number in column 7 \(w2\)"):
+        read_table(p)
