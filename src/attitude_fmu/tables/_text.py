@@ -526,6 +526,7 @@ def parse_block(block: bytes, ncol: int, sep: bytes) -> np.ndarray:
     return _parse_block_numpy(block, ncol, sep)
 
 
+_NUMPY_LOCK = threading.Lock()
 _BLANK_BEFORE_COMMA = (b" ,", b"\t,", b"\v,", b"\f,", b"\r,")
 _BLANK_CELL = re.compile(rb"(?:^|,)[ \t\v\f\r]*,")
 
@@ -586,7 +587,9 @@ def _parse_block_numpy(block: bytes, ncol: int, sep: bytes) -> np.ndarray:
             raise Irregular  # (np.fromstring reads a cell of blanks as -1.0)
     else:
         text = block
-    with warnings.catch_warnings():
+    # one thread at a time: catch_warnings swaps the process's filters (and
+    # np.fromstring holds the GIL anyway)
+    with _NUMPY_LOCK, warnings.catch_warnings():
         warnings.simplefilter("error")
         try:
             v = np.fromstring(text, dtype=np.float64, sep="," if sep == b"," else " ")
