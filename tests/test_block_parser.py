@@ -36,7 +36,7 @@ def _code(block: bytes, ncol: int, sep: bytes) -> int:
     lines, parse = _text._parser()
     rows = lines(block, len(block))
     out = np.empty((max(rows, 1), ncol))
-    return parse(block, len(block), ncol, sep[0], out.ctypes.data, rows)
+    return parse(block, len(block), ncol, sep[0], out.ctypes.data, rows, None, 0, None)
 
 
 def _outcome(fn, block, ncol, sep):
@@ -267,6 +267,54 @@ def test_random_blocks_both_parsers_agree(sep):
         assert got == _outcome(_text._parse_block_numpy, block, ncol, sep), block
         accepted += got != "irregular"
     assert accepted > 5_000  # the damage left many blocks regular
+
+
+def _aem_outcome(block, ncol, c_parser):
+    """What the AEM reader's numpy-only data path makes of ``block``: (epoch chars, lengths,
+    value bits), or "irregular"; with the C parser's one pass or with numpy's tokenizer."""
+    from attitude_fmu.tables import aem
+
+    saved = aem.parse_words_and_numbers
+    if not c_parser:
+        aem.parse_words_and_numbers = lambda block, ncol, width: None
+    try:
+        m, length, vals = aem._numpy_data(block, ncol)
+    except Irregular:
+        return "irregular"
+    finally:
+        aem.parse_words_and_numbers = saved
+    return m.tobytes(), length.tolist(), _bits(vals).tobytes()
+
+
+@needs_parser
+def test_aem_data_lines_in_one_c_pass_are_what_numpys_tokenizer_makes():
+    """``EPOCH v1 .. vn`` lines, clean and randomly damaged: the C parser's words and numbers
+    equal the numpy tokenizer's (the epoch's bytes and length, the values bit for bit), or
+    both refuse the block."""
+    rng = random.Random(11)
+    pieces = list("0123456789+-.eET:") + [" ", "  ", "\n", ""]
+    parsed = 0
+    for k in range(5_000):
+        ncol = rng.choice([4, 7])
+        rows = []
+        for _ in range(rng.randint(1, 4)):
+            month, day, hour = rng.randint(1, 12), rng.randint(1, 28), rng.randint(0, 23)
+            epoch = f"2026-{month:02d}-{day:02d}T{hour:02d}:00:0{k % 10}"
+            epoch += rng.choice(["", ".5", ".125000", ".000001"])
+            lead = rng.choice(["", "", " "])
+            rows.append(lead + " ".join([epoch] + [_texts(rng, rng.uniform(-1, 1)) for _ in range(ncol)]))
+        text = "\n".join(rows) + "\n"
+        if k % 2:
+            for _ in range(rng.randint(1, 2)):
+                i = rng.randrange(len(text) + 1)
+                text = text[:i] + rng.choice(pieces) + text[i + rng.randint(0, 2) :]
+            if not text.endswith("\n"):
+                text += "\n"
+        block = text.encode()
+        got = _aem_outcome(block, ncol, True)
+        assert got == _aem_outcome(block, ncol, False), block
+        parsed += got != "irregular"
+    assert parsed > 2_500  # every clean block, and some damaged ones
 
 
 _LOCALE_CHILD = r"""

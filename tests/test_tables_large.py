@@ -355,6 +355,27 @@ def test_arrow_epochs_agree_with_the_exact_scalar_parser(utc):
     assert_array_equal(E.parse_epochs_arrow(arr, utc=utc)[0], sec)
 
 
+@pytest.mark.parametrize("utc", [True, False])
+def test_vectorized_epochs_agree_with_the_exact_scalar_parser_in_either_form(utc):
+    """Calendar epochs alone (the columns where that form has them: the shortcut of the
+    usual file) and mixed with day-of-year epochs (each row's own columns): the exact
+    scalar parser's instants, with Z or without, leap seconds included."""
+    g = np.random.default_rng(5)
+    cal = _random_calendar_epochs(g, 3000)
+    cal += ["0001-01-01T00:00:00Z", "2016-12-31T23:59:60.25", "1999-03-04T05:06:07.Z", "2026-02-28T23:59:59"]
+    doy = ["2016-366T23:59:60.5", "2026-001T00:00:00", "2026-059T12:00:00.123456789012345678Z"]
+    for texts in (cal, cal + doy, doy + cal):
+        sec, atto, bad, exact = E.epochs_from_text(texts, utc=utc)
+        # no leap second outside UTC: those rows are refused, the rest compared
+        keep = [i for i, x in enumerate(texts) if utc or ":60" not in x]
+        assert bad == (-1 if utc else min(set(range(len(texts))) - set(keep)))
+        ref = {i: E.from_epoch(_Epoch.parse(texts[i].rstrip("Z"), utc=utc)) for i in keep}
+        assert_array_equal(sec[keep], [ref[i][0] for i in keep])
+        assert_array_equal(atto[keep], [ref[i][1] for i in keep])
+        decimals = [len(x.rstrip("Z").split(".")[1]) if "." in x else 0 for x in texts]
+        assert_array_equal(exact, [i for i, k in enumerate(decimals) if k > 18])
+
+
 @pytest.mark.parametrize(
     "other",
     [

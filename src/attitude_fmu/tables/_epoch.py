@@ -200,7 +200,8 @@ def parse_epochs(m, lengths, *, utc):
     ok &= o1 & np.where(cal, o2 & o3, o4)
     base = np.where(cal, 0, -2)  # the time of day starts 2 chars earlier in the DOY form
     rows = np.arange(n)[:, None]
-    tm = m[rows, base[:, None] + np.arange(11, 19)]  # hh:mm:ss
+    uniform = bool(cal.all())  # (the usual file) every column is where the calendar form has it
+    tm = m[:, 11:19] if uniform else m[rows, base[:, None] + np.arange(11, 19)]  # hh:mm:ss
     h, o5 = _digits(tm, [0, 1])
     mi, o6 = _digits(tm, [3, 4])
     s, o7 = _digits(tm, [6, 7])
@@ -208,21 +209,23 @@ def parse_epochs(m, lengths, *, utc):
     p0 = 19 + base  # where '.' goes
     nfrac = end - p0 - 1  # decimals
     has_dot = end > p0
-    ok &= (end == p0) | (has_dot & (m[np.arange(n), np.minimum(p0, m.shape[1] - 1)] == ord(".")))
+    at_p0 = m[:, 19] if uniform else m[np.arange(n), np.minimum(p0, m.shape[1] - 1)]
+    ok &= (end == p0) | (has_dot & (at_p0 == ord(".")))
     nfrac = np.where(has_dot, nfrac, 0)
     # decimals: up to 18 exactly, the rest flagged
     wf = int(nfrac.max()) if n else 0
     atto = np.zeros(n, _D)
     if wf > 0:
-        idx = (p0 + 1)[:, None] + np.arange(wf)
         inside = np.arange(wf) < nfrac[:, None]
-        fc = m[rows, np.minimum(idx, m.shape[1] - 1)].astype(_D) - 48
+        if uniform:  # wf <= width - 20: the decimals' columns are in m
+            fc = m[:, 20 : 20 + wf].astype(_D) - 48
+        else:
+            idx = (p0 + 1)[:, None] + np.arange(wf)
+            fc = m[rows, np.minimum(idx, m.shape[1] - 1)].astype(_D) - 48
         ok &= np.all(~inside | ((fc >= 0) & (fc <= 9)), axis=1)
         fc = np.where(inside, fc, 0)
-        for j in range(min(wf, 18)):
-            atto = atto * 10 + fc[:, j]
-        if wf < 18:
-            atto *= 10 ** (18 - wf)
+        k = min(wf, 18)
+        atto = fc[:, :k] @ (10 ** np.arange(17, 17 - k, -1, dtype=_D))  # exact: below 10^18
     exact = np.flatnonzero(nfrac > 18)
     # calendar -> days since 1970 (numpy datetime64 on the date part, which checks it)
     month = np.where(cal, month, 1)

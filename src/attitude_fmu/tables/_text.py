@@ -374,7 +374,11 @@ static int exact(const char *p, const char *b, double *out)
 }
 #endif
 
-int parse(const char *s, int64_t n, int64_t ncol, int sep, double *out, int64_t rows)
+/* words: NULL, or (sep ' ') each line's first token is not a number but a
+   word (an AEM epoch) of at most `width` bytes, copied to words[r width ..]
+   (zeroed by the caller), its length to length[r] */
+int parse(const char *s, int64_t n, int64_t ncol, int sep, double *out, int64_t rows,
+          char *words, int64_t width, int64_t *length)
 {
     if (n == 0 || s[n - 1] != '\n')
         return UNSURE;
@@ -388,6 +392,15 @@ int parse(const char *s, int64_t n, int64_t ncol, int sep, double *out, int64_t 
         if (r == rows)
             return UNSURE;
         double *o = out + r * ncol;
+        if (words) {
+            while (*p == ' ') ++p;
+            const char *a = p;
+            while (*p != ' ' && *p != '\t' && *p != '\n' && *p != '\r') ++p;
+            if (p == a || *p != ' ' || p - a > width)
+                return UNSURE; /* no word, nothing after it, a word too long */
+            memcpy(words + r * width, a, (size_t)(p - a));
+            length[r] = p - a;
+        }
         for (int64_t c = 0; c < ncol; ++c) {
             while (CLASS[(unsigned char)*p] == 2) ++p;
             const char *a = p;
@@ -464,7 +477,8 @@ def _bind(so):
     lib.init.argtypes, lib.init.restype = [], ctypes.c_int
     lib.lines.argtypes, lib.lines.restype = [ctypes.c_char_p, ctypes.c_int64], ctypes.c_int64
     i64 = ctypes.c_int64
-    lib.parse.argtypes = [ctypes.c_char_p, i64, i64, ctypes.c_int, ctypes.c_void_p, i64]
+    ptr = ctypes.c_void_p
+    lib.parse.argtypes = [ctypes.c_char_p, i64, i64, ctypes.c_int, ptr, i64, ptr, i64, ptr]
     lib.parse.restype = ctypes.c_int
     if not lib.init():
         raise OSError('newlocale(LC_NUMERIC_MASK, "C") failed')
@@ -518,12 +532,41 @@ def parse_block(block: bytes, ncol: int, sep: bytes) -> np.ndarray:
         rows = lines(block, len(block))
         if rows:
             out = np.empty((rows, ncol))
-            code = parse(block, len(block), ncol, sep[0], out.ctypes.data, rows)
+            code = parse(block, len(block), ncol, sep[0], out.ctypes.data, rows, None, 0, None)
             if code == 0:
                 return out
             if code == _IRREGULAR:
                 raise Irregular
     return _parse_block_numpy(block, ncol, sep)
+
+
+def parse_words_and_numbers(block: bytes, ncol: int, width: int):
+    """``(words, lengths, values)`` of lines ``WORD v1 .. vncol`` (space-separated) by the C parser.
+
+    Each line's first token (any bytes but blanks and line ends, at most
+    ``width`` of them: an AEM epoch) as a NUL-padded char matrix (rows,
+    longest) and its length; the numbers as :func:`parse_block` gives them,
+    shape (rows, ncol). None where there is no C parser or it leaves the
+    block to the caller's numpy path (anything but regular lines), which
+    then decides.
+    """
+    fns = _parser()
+    if not fns:
+        return None
+    lines, parse = fns
+    block = bytes(block)
+    rows = lines(block, len(block))
+    if not rows:
+        return None
+    out = np.empty((rows, ncol))
+    words = np.zeros((rows, width), np.uint8)
+    length = np.empty(rows, np.int64)
+    code = parse(
+        block, len(block), ncol, 32, out.ctypes.data, rows, words.ctypes.data, width, length.ctypes.data
+    )
+    if code:
+        return None
+    return words[:, : int(length.max())], length, out
 
 
 _NUMPY_LOCK = threading.Lock()

@@ -24,6 +24,7 @@ from ._text import (
     format_floats,
     newlines,
     parse_block,
+    parse_words_and_numbers,
     pyarrow_csv,
     quote,
     text_lines,
@@ -796,13 +797,19 @@ def _gather(data, starts, length):
 
 
 def _numpy_data(block, ncol):
-    """(epoch chars, lengths, values) of lines ``EPOCH v1 .. vncol`` by numpy, or ``Irregular``.
+    """(epoch chars, lengths, values) of lines ``EPOCH v1 .. vncol`` without pyarrow, or ``Irregular``.
 
+    In one pass of the C block parser where it compiled
+    (:func:`parse_words_and_numbers`); what it leaves, and everything without
+    it, by numpy's tokenizer below (the same arrays: tested).
     Spaces separate the fields (any number; tabs and CR are replaced before).
     The arrays made are of the size of the block's whitespace and epochs, not
     of its bytes (besides one copy of the block).
     """
     a = np.frombuffer(block, np.uint8)
+    got = parse_words_and_numbers(block, ncol, E.MAX_EPOCH_CHARS)  # one pass of C, where it compiled
+    if got is not None:
+        return got
     nl = np.flatnonzero(a == 10)
     n = nl.size
     starts = np.r_[0, nl[:-1] + 1]
