@@ -199,7 +199,7 @@ def line_blocks(f, buffers=2):
 #: the table of fast_float), else by libc's ``strtod_l`` on the C locale
 #: (never the process's). It parses plain decimal numbers (digits, sign,
 #: point, exponent) between blanks and separators and returns 0; 1 when
-#: the block is irregular in a way today's numpy parser refuses too (a
+#: the block is irregular in a way the numpy parser refuses too (a
 #: cell too many or too few, an empty cell, a number not read to its end,
 #: a blank line, a line over MAX_LINE bytes, '#' or '"'); 2 for anything
 #: else (``nan``, ``inf``, other blanks, a lone CR, a last line without
@@ -217,7 +217,7 @@ _PARSER_C = r"""
 #endif
 
 /* Numbers of a block of lines (see attitude_fmu.tables._text.parse_block).
-   0: parsed; 1: irregular (today's numpy parser refuses it too);
+   0: parsed; 1: irregular (the numpy parser refuses it too);
    2: not this parser's grammar (numpy's decides). */
 
 #define MAX_LINE @MAX_LINE@
