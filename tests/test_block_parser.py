@@ -123,6 +123,15 @@ def _halfway(rng, n):
     return out
 
 
+def _assert_parsed_as_float(texts, ncol):
+    """``texts`` as rows of ``ncol`` CSV cells: parsed by the C parser, to float()'s bits."""
+    rows = [texts[i : i + ncol] for i in range(0, len(texts), ncol)]
+    block = "".join(",".join(r) + "\n" for r in rows).encode()
+    assert _code(block, ncol, b",") == OK
+    truth = np.array([[float(c) for c in r] for r in rows])
+    assert_array_equal(_bits(parse_block(block, ncol, b",")), _bits(truth))
+
+
 @needs_parser
 def test_halfway_cases_round_as_python_float():
     rng = random.Random(11)
@@ -131,11 +140,7 @@ def test_halfway_cases_round_as_python_float():
         texts = _halfway(rng, 3_000)
     texts = [t for t in texts if len(t) < 2000]
     texts += ["9007199254740993", "9007199254740995", "2.2250738585072011e-308", "2.4703282292062327e-324"]
-    rows = [texts[i : i + 3] for i in range(0, len(texts) - len(texts) % 3, 3)]
-    block = "".join(",".join(r) + "\n" for r in rows).encode()
-    assert _code(block, 3, b",") == OK
-    truth = np.array([[float(c) for c in r] for r in rows])
-    assert_array_equal(_bits(parse_block(block, 3, b",")), _bits(truth))
+    _assert_parsed_as_float(texts[: len(texts) - len(texts) % 3], 3)
 
 
 @needs_parser
@@ -155,11 +160,7 @@ def test_random_digit_strings_of_every_exponent_round_as_python_float():
             mant = "0."
         exp = rng.choice([rng.randint(-30, 30), rng.randint(-345, 310)])
         texts.append(rng.choice(["", "-", "+"]) + mant + (f"e{exp}" if rng.random() < 0.8 else ""))
-    rows = [texts[i : i + 5] for i in range(0, len(texts), 5)]
-    block = "".join(",".join(r) + "\n" for r in rows).encode()
-    assert _code(block, 5, b",") == OK
-    truth = np.array([[float(c) for c in r] for r in rows])
-    assert_array_equal(_bits(parse_block(block, 5, b",")), _bits(truth))
+    _assert_parsed_as_float(texts, 5)
 
 
 @needs_parser
