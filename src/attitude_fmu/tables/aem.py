@@ -806,10 +806,10 @@ def _numpy_data(block, ncol):
     The arrays made are of the size of the block's whitespace and epochs, not
     of its bytes (besides one copy of the block).
     """
-    a = np.frombuffer(block, np.uint8)
     got = parse_words_and_numbers(block, ncol, E.MAX_EPOCH_CHARS)  # one pass of C, where it compiled
     if got is not None:
         return got
+    a = np.frombuffer(block, np.uint8)
     nl = np.flatnonzero(a == 10)
     n = nl.size
     starts = np.r_[0, nl[:-1] + 1]
