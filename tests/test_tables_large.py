@@ -279,6 +279,15 @@ def test_random_times_round_trip_through_aem_epochs(tmp_path, engine):
     assert_array_equal(back.t, t)
 
 
+@pytest.mark.parametrize("t_last", [4e11, 1e17, 1e300])  # 12,700 years; the exponent forms
+def test_an_aem_epoch_beyond_the_year_9999_is_refused_by_name(tmp_path, engine, t_last):
+    t = np.array([0.0, 1.0, t_last])
+    tab = AttitudeTable(t, np.tile([0.0, 0.0, 0.0, 1.0], (3, 1)), epoch="2026-01-01T00:00:00")
+    with pytest.raises(ValueError, match=r"t = .* s from the epoch is outside the years 1 \.\. 9999"):
+        write_table(tab, tmp_path / "r.aem")
+    assert not (tmp_path / "r.aem").exists()
+
+
 def test_vectorized_epochs_agree_with_the_exact_scalar_parser():
     g = np.random.default_rng(11)
     texts = []

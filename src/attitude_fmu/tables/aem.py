@@ -1492,6 +1492,20 @@ def _shortest_digits(t):
     return m, lengths
 
 
+def _outside_aem(t):
+    return ValueError(
+        f"t = {t!r} s from the epoch is outside the years 1 .. 9999 that an AEM epoch can write."
+    )
+
+
+def _epoch_text(e0, t):
+    """``e0 + t`` as an epoch text (bytes), exactly."""
+    try:
+        return e0.plus(float(t)).iso().encode("ascii")
+    except (OverflowError, ValueError):
+        raise _outside_aem(t) from None
+
+
 def _epoch_texts(e0, z, t, utc):
     """``e0 + t`` (t with its shortest decimal digits, added exactly) as epoch texts."""
     n = t.size
@@ -1511,19 +1525,18 @@ def _epoch_texts(e0, z, t, utc):
         k = j - dot - 1  # fraction digit index
         is_frac = (k >= 0) & (k < np.minimum(nfrac, 18))
         atto = np.where(is_frac, atto + d[:, j] * 10 ** np.clip(17 - k, 0, 17), atto)
-    slow = np.flatnonzero(special | (nfrac > 18) | (dot - neg > 17))
+    # written from their exact sums below (their digits above are not all digits)
+    slow = special | (nfrac > 18) | (dot - neg > 17)
     sign = np.where(neg, -1, 1)
-    sec, at = E.add_seconds(z[0], z[1], sign * whole, sign * atto)
+    sec, at = E.add_seconds(z[0], z[1], np.where(slow, 0, sign * whole), np.where(slow, 0, sign * atto))
     days = sec // 86400
     out = (days < 1) | (days > _dt.date.max.toordinal())
     if np.any(out):
-        r = int(np.argmax(out))
-        raise ValueError(
-            f"t = {t[r]!r} s from the epoch is outside the years 1 .. 9999 that an AEM epoch can write."
-        )
+        raise _outside_aem(t[int(np.argmax(out))])
+    slow = np.flatnonzero(slow)
     texts = E.format_epochs(sec, at, utc=utc)
     if slow.size:
-        fixed = {int(r): e0.plus(float(t[r])).iso().encode("ascii") for r in slow}
+        fixed = {int(r): _epoch_text(e0, t[r]) for r in slow}
         width = max(texts.dtype.itemsize, max(len(x) for x in fixed.values()))
         texts = texts.astype(f"S{width}")
         for r, x in fixed.items():
