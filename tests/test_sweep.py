@@ -504,45 +504,60 @@ def cluster(tmp_path, request):
             env=sched_env,
         )
     ]
-    deadline = time.monotonic() + 60
-    while not sched_file.exists() and time.monotonic() < deadline:
-        time.sleep(0.1)
-    address = json.loads(sched_file.read_text())["address"]
-    for i in range(2):
-        procs.append(
-            subprocess.Popen(
-                [
-                    str(VENV_BIN / "dask"),
-                    "worker",
-                    address,
-                    "--nthreads",
-                    "1",
-                    "--no-nanny",
-                    "--host",
-                    "127.0.0.1",
-                    "--no-dashboard",
-                    "--name",
-                    f"w{i}",
-                ],
-                stdout=subprocess.DEVNULL,
-                stderr=open(tmp_path / f"worker{i}.log", "w"),
-                env=env,
-                cwd=str(tmp_path),
+    try:
+        address = _scheduler_address(sched_file, procs[0], tmp_path / "scheduler.log")
+        for i in range(2):
+            procs.append(
+                subprocess.Popen(
+                    [
+                        str(VENV_BIN / "dask"),
+                        "worker",
+                        address,
+                        "--nthreads",
+                        "1",
+                        "--no-nanny",
+                        "--host",
+                        "127.0.0.1",
+                        "--no-dashboard",
+                        "--name",
+                        f"w{i}",
+                    ],
+                    stdout=subprocess.DEVNULL,
+                    stderr=open(tmp_path / f"worker{i}.log", "w"),
+                    env=env,
+                    cwd=str(tmp_path),
+                )
             )
-        )
-    from distributed import Client
+        from distributed import Client
 
-    with Client(address, timeout=60) as c:
-        c.wait_for_workers(2, timeout=60)
-    yield address, procs[1:]
-    for p in reversed(procs):
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    for p in reversed(procs):
+        with Client(address, timeout=60) as c:
+            c.wait_for_workers(2, timeout=60)
+        yield address, procs[1:]
+    finally:  # also when the setup failed: no scheduler or worker outlives the test
+        for p in reversed(procs):
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def _scheduler_address(sched_file, proc, log, timeout=60.0):
+    """The address in the scheduler file, once the scheduler has written it whole.
+
+    (The file exists, empty or partly written, before it holds the address.)
+    """
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            pytest.fail(f"the scheduler exited ({proc.returncode}): {log.read_text()[-2000:]}")
         try:
-            p.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            p.kill()
+            return json.loads(sched_file.read_text())["address"]
+        except (OSError, ValueError, KeyError):
+            time.sleep(0.1)
+    pytest.fail(f"no scheduler address in {timeout} s: {log.read_text()[-2000:]}")
 
 
 def test_external_scheduler_gives_the_same_results(tmp_path, cluster):
