@@ -889,7 +889,7 @@ def kernel_sources():
         w = [(a + 0.01 * k, b, c) for k, (a, b, c) in enumerate(w)]  # rates off the spin: a base to solve
         for m, opts in variants:
             rates = w if _interp.uses_rates(m, opts.get("timing", "linear")) else None
-            seg = build_segment("hermite" if m == "polynomial" else m, t, q, rates, 1, **opts)
+            seg = build_segment(m, t, q, rates, 1, **opts)
             spec = kernel_spec(seg)
             if spec is not None:
                 src = _kernels.source(spec[2](), len(spec[1]))

@@ -262,10 +262,14 @@ class FormSegment:
         )
 
     def coefficients(self):
-        """Every float the segment evaluates (for a finiteness check)."""
-        out = [self.t0, self.T, self.theta]
-        for rows in (self.pa, self.pb, self.v1):
-            if rows is not None:
+        """Every float the segment evaluates (for a finiteness check): its column of the
+        table of a form of its shape, in the table's order (every timing coefficient in it)."""
+        out = [self.t0, self.T]
+        for r in self.pa:
+            out.extend(r)
+        if self.pb is not None:
+            out.append(self.theta)
+            for rows in (self.pb, self.v1):
                 for r in rows:
                     out.extend(r)
         if self.timing is not None and self.timing[0] == "poly":
@@ -274,24 +278,13 @@ class FormSegment:
 
     def kernel_spec(self):
         """``(key, column, make_formula)`` for :func:`attitude_fmu._kernels.one`: this
-        segment's column of the table of a form of its shape (every timing coefficient in
-        the column) and that form's formula; None for a timing given as callables (not
-        traceable)."""
+        segment's column (:meth:`coefficients`) and the formula of a form of its shape;
+        None for a timing given as callables (not traceable)."""
         tim = self.timing
         if tim is not None and tim[0] != "poly":
             return None
         n, pb = len(self.pa), self.pb is not None
-        col = [self.t0, self.T]
-        for r in self.pa:
-            col.extend(r)
-        if pb:
-            col.append(self.theta)
-            for rows in (self.pb, self.v1):
-                for r in rows:
-                    col.extend(r)
-        tim_rows = None
-        if tim is not None:
-            col.extend(tim[1])
-            tim_rows = (True,) * len(tim[1])
+        tim_rows = None if tim is None else (True,) * len(tim[1])
+        col = self.coefficients()
         nz = self.normalize
         return ("form", n, pb, tim_rows, nz), col, lambda: _FormShape(n, pb, tim_rows, tim, nz).formula

@@ -139,5 +139,5 @@ def compiled(seg):
         return seg
     ev = _kernels.evaluator(fn, column)
     ev.ambiguous = seg.ambiguous
-    ev.coefficients = seg.coefficients
+    ev.coefficients = lambda: column  # (kernel_spec's column is seg.coefficients())
     return ev
