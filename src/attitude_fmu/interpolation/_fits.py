@@ -122,6 +122,7 @@ def two_sided_interval(qa, qb, phi, T, wa, wb, ops):
         # A = q_a: at u = 1 the residual f1* q_a* (sg q_b) is the solver's f1* d, times sg
         A = qa
         r1 = (sg * r1[0], sg * r1[1], sg * r1[2], sg * r1[3])
+        d1 = TS.residual_rate(r1, v1, W1)
     else:
         qb = (sg * qb[0], sg * qb[1], sg * qb[2], sg * qb[3])
         A = (
@@ -130,10 +131,10 @@ def two_sided_interval(qa, qb, phi, T, wa, wb, ops):
             select(verb, 0.0, qa[2]),
             select(verb, 1.0, qa[3]),
         )
-        r1 = S.qmul(S.qconj(f1), S.qmul(S.qconj(A), qb))
+        r1, d1 = TS.residual_at(f1, v1, A, qb, W1)
     # at u = 0 the base is 1 (None) and its rate x + y; at u = 1 the solver's
     r0, d0 = TS.residual_at(None, (x[0] + y[0], x[1] + y[1], x[2] + y[2]), A, qa, W0)
-    return A, x, y, hermite_fit(r0, r1, d0, TS.residual_rate(r1, v1, W1)), flip
+    return A, x, y, hermite_fit(r0, r1, d0, d1), flip
 
 
 def linear_interval(qa, qb):
