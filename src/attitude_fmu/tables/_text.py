@@ -525,18 +525,13 @@ def parse_block(block: bytes, ncol: int, sep: bytes) -> np.ndarray:
     (:data:`_PARSER_C`, the GIL released) where it compiled, else (and for
     what it leaves to numpy) by ``np.fromstring``: the same values, bit for bit.
     """
-    fns = _parser()
-    if fns:
-        lines, parse = fns
-        block = bytes(block)
-        rows = lines(block, len(block))
-        if rows:
-            out = np.empty((rows, ncol))
-            code = parse(block, len(block), ncol, sep[0], out.ctypes.data, rows, None, 0, None)
-            if code == 0:
-                return out
-            if code == _IRREGULAR:
-                raise Irregular
+    got = _parse_c(block, ncol, sep)
+    if got is not None:
+        code, out, _, _ = got
+        if code == 0:
+            return out
+        if code == _IRREGULAR:
+            raise Irregular
     return _parse_block_numpy(block, ncol, sep)
 
 
@@ -550,6 +545,17 @@ def parse_words_and_numbers(block: bytes, ncol: int, width: int):
     block to the caller's numpy path (anything but regular lines), which
     then decides.
     """
+    got = _parse_c(block, ncol, b" ", width)
+    if got is None or got[0] != 0:
+        return None
+    _, out, words, length = got
+    return words[:, : int(length.max())], length, out
+
+
+def _parse_c(block, ncol, sep, width=0):
+    """The C parser's ``(code, values, words, lengths)`` of ``block``, or None where there is
+    no C parser or no line. With ``width``, each line's first token is a word of at most
+    ``width`` bytes (``words``, ``lengths``; else both None)."""
     fns = _parser()
     if not fns:
         return None
@@ -559,14 +565,13 @@ def parse_words_and_numbers(block: bytes, ncol: int, width: int):
     if not rows:
         return None
     out = np.empty((rows, ncol))
-    words = np.zeros((rows, width), np.uint8)
-    length = np.empty(rows, np.int64)
-    code = parse(
-        block, len(block), ncol, 32, out.ctypes.data, rows, words.ctypes.data, width, length.ctypes.data
-    )
-    if code:
-        return None
-    return words[:, : int(length.max())], length, out
+    words = length = None
+    w_p = l_p = None
+    if width:
+        words = np.zeros((rows, width), np.uint8)
+        length = np.empty(rows, np.int64)
+        w_p, l_p = words.ctypes.data, length.ctypes.data
+    return parse(block, len(block), ncol, sep[0], out.ctypes.data, rows, w_p, width, l_p), out, words, length
 
 
 _NUMPY_LOCK = threading.Lock()
